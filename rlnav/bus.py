@@ -1,0 +1,242 @@
+"""The shared Zenoh bus: sessions from explicit endpoints, key expressions, and non-blocking inboxes.
+
+Every service opens its session here. Multicast scouting is off everywhere: endpoints are explicit
+(``--connect``, ``--listen``, or ``RLNAV_CONNECT``). Zenoh runs subscriber callbacks on its own threads,
+which they share, so our callbacks only copy the payload into a bounded queue; the service's own thread
+decodes and acts on it (see :class:`Inbox`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+PREFIX = "rlnav"
+
+
+# ---------------------------------------------------------------- key expressions
+
+
+@dataclass(frozen=True)
+class RobotKeys:
+    """The per-robot key expressions of the contract (``rlnav/<robot>/...``)."""
+    robot: str = "robot0"
+
+    def _k(self, leaf: str) -> str:
+        return f"{PREFIX}/{self.robot}/{leaf}"
+
+    @property
+    def scan(self): return self._k("scan")
+    @property
+    def odom(self): return self._k("odom")
+    @property
+    def plan(self): return self._k("plan")
+    @property
+    def goal(self): return self._k("goal")
+    @property
+    def cmd_vel(self): return self._k("cmd_vel")
+    @property
+    def episode(self): return self._k("episode")
+    @property
+    def estop(self): return self._k("estop")
+    @property
+    def truth(self): return self._k("truth")           # sim only: ground-truth pose + obstacles
+    @property
+    def planner_state(self): return self._k("planner/state")
+    @property
+    def goal_status(self): return self._k("goal_status")
+
+
+class TrainerKeys:
+    """Keys of the trainer: workers publish transitions and episodes, the learner publishes weights."""
+    transitions = f"{PREFIX}/trainer/transitions/*"       # per worker: .../transitions/<robot>
+    episodes = f"{PREFIX}/trainer/episodes"
+    weights = f"{PREFIX}/trainer/weights"
+    status = f"{PREFIX}/trainer/status"
+    control = f"{PREFIX}/trainer/control"
+
+    @staticmethod
+    def transitions_of(robot: str) -> str:
+        return f"{PREFIX}/trainer/transitions/{robot}"
+
+
+EVAL_RESULTS = f"{PREFIX}/eval/results"
+
+
+def robot_of(key: str) -> str | None:
+    """``rlnav/<robot>/...`` -> ``<robot>``."""
+    parts = str(key).split("/")
+    return parts[1] if len(parts) >= 3 and parts[0] == PREFIX else None
+
+
+# ---------------------------------------------------------------- sessions
+
+
+def make_config(connect=(), listen=(), mode: str = "client") -> zenoh.Config:
+    """Services default to client mode: everything goes through the router they connect to, and a
+    client reconnects by itself when the router restarts. Peer mode (with ``--listen``) is for direct
+    peer-to-peer links, as in ``rlnav bench loop``."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    # Keep retrying a lost router forever: services reconnect by themselves when it comes back.
+
+
+    return conf
+
+
+def add_bus_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
+    """The connection options every service takes (one shared parser, like zenoh's examples)."""
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help=f"Zenoh endpoint to connect to (repeatable; default $RLNAV_CONNECT or {DEFAULT_ENDPOINT})")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on as well (repeatable)")
+    p.add_argument("--mode", choices=("peer", "client"), default="client",
+                   help="Zenoh session mode (client: through the router; peer: direct links, needs --listen)")
+    if robot:
+        p.add_argument("--robot", default="robot0", help="robot name, the <robot> of rlnav/<robot>/...")
+
+
+def connect_endpoints(args_connect) -> list[str]:
+    if args_connect:
+        return list(args_connect)
+    env = os.environ.get("RLNAV_CONNECT")
+    return [e.strip() for e in env.split(",") if e.strip()] if env else [DEFAULT_ENDPOINT]
+
+
+class Inbox:
+    """A bounded queue of raw payloads filled by a Zenoh callback that never blocks.
+
+    ``keep_latest`` drops the oldest sample when full (state topics); otherwise the newest is dropped
+    and counted (queues whose consumer must see the backlog, like transitions)."""
+
+    def __init__(self, maxsize: int = 64, keep_latest: bool = True):
+        self.q: queue.Queue = queue.Queue(maxsize)
+        self.keep_latest = keep_latest
+        self.overflow = 0
+
+    def _put(self, sample: zenoh.Sample) -> None:
+        item = (str(sample.key_expr), sample.payload.to_bytes())
+        while True:
+            try:
+                self.q.put_nowait(item)
+                return
+            except queue.Full:
+                self.overflow += 1
+                if not self.keep_latest:
+                    return
+                try:
+                    self.q.get_nowait()
+                except queue.Empty:
+                    pass
+
+    def get(self, timeout: float | None = None):
+        """Next (key, payload), or None after ``timeout`` seconds."""
+        try:
+            return self.q.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list:
+        out = []
+        while True:
+            try:
+                out.append(self.q.get_nowait())
+            except queue.Empty:
+                return out
+
+
+class Bus:
+    """One Zenoh session with publishers, inboxes and counters of dropped (malformed) messages."""
+
+    def __init__(self, connect=(), listen=(), mode: str = "client"):
+        self.session = zenoh.open(make_config(connect, listen, mode))
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._subs: list = []
+        self._threads: list[threading.Thread] = []
+        self.dropped: collections.Counter = collections.Counter()
+        self.closed = threading.Event()
+
+    @classmethod
+    def from_args(cls, args) -> "Bus":
+        return cls(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode)
+
+    def put(self, key: str, payload: bytes) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.session.declare_publisher(
+                key, express=True, congestion_control=zenoh.CongestionControl.DROP)
+        pub.put(payload)
+
+    def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False) -> Inbox:
+        """Samples of ``key`` queued for our own thread; ``remote_only`` ignores this session's own puts."""
+        box = Inbox(maxsize, keep_latest)
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._subs.append(self.session.declare_subscriber(key, box._put, allowed_origin=origin))
+        return box
+
+    def on(self, key: str, decode: Callable[[bytes], object], handle: Callable[[str, object], None],
+           maxsize: int = 64, keep_latest: bool = True) -> None:
+        """Decode and handle each sample of ``key`` on a thread of our own; malformed ones are counted."""
+        box = self.inbox(key, maxsize, keep_latest)
+
+        def loop():
+            while not self.closed.is_set():
+                item = box.get(timeout=0.2)
+                if item is None:
+                    continue
+                k, payload = item
+                try:
+                    msg = decode(payload)
+                except ValueError as e:
+                    self.count_drop(k, e)
+                    continue
+                handle(k, msg)
+
+        t = threading.Thread(target=loop, name=f"bus:{key}", daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def count_drop(self, key: str, err: Exception) -> None:
+        self.dropped[key] += 1
+        n = self.dropped[key]
+        if n & (n - 1) == 0:  # log the 1st, 2nd, 4th, 8th... so a flood cannot flood the log
+            print(f"[rlnav] dropped malformed message on {key} (#{n}): {err}", flush=True)
+
+    def close(self) -> None:
+        self.closed.set()
+        for t in self._threads:
+            t.join(timeout=1.0)
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def run_router(listen=(DEFAULT_ENDPOINT,), stop: threading.Event | None = None) -> None:
+    """A Zenoh router in this process (a zenoh-python session in router mode) until ``stop`` is set."""
+    session = zenoh.open(make_config(connect=(), listen=listen, mode="router"))
+    print(f"[rlnav] router listening on {', '.join(listen)}", flush=True)
+    try:
+        while not (stop and stop.is_set()):
+            time.sleep(0.2)
+    finally:
+        session.close()

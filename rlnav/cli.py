@@ -1,0 +1,70 @@
+"""The one command-line entry point, ``rlnav``.
+
+Each subcommand lives in the module that implements it, which exposes ``add_arguments(parser)`` and
+``run(args) -> int``; this file only lists them, so importing the CLI costs nothing (torch, pybullet
+and FastAPI load only for the command that needs them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "up": ("rlnav.up", "start router, sim, planner, trainer and dashboard on this machine"),
+    "router": ("rlnav.router", "a Zenoh router (zenoh-python session in router mode)"),
+    "sim": ("services.sim.service", "the PyBullet simulator on the bus"),
+    "planner": ("services.planner.service", "the local planner server on the bus"),
+    "trainer": ("services.trainer.service", "the replay-buffer trainer fed by sim workers over Zenoh"),
+    "worker": ("services.trainer.worker", "a simulator worker that feeds the trainer"),
+    "dashboard": ("services.dashboard.service", "REST API and web page (FastAPI + SQLite)"),
+    "bridge": ("services.bridges.cli", "hardware bridges: ros1 | ros2"),
+    "train": ("services.trainer.train", "train an agent on this machine and write the best model"),
+    "eval": ("services.planner.evaluate", "evaluate a planner on a scenario (sim and planner over Zenoh)"),
+    "bench": ("rlnav.bench", "benchmarks, each printing its figures"),
+}
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rlnav", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (module, help_) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        if only is None or name == only:
+            mod = importlib.import_module(module)
+            mod.add_arguments(p)
+            p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    only = argv[0] if argv and argv[0] in COMMANDS else None
+    if only is None and argv and not argv[0].startswith("-"):
+        known = ", ".join(COMMANDS)
+        print(f"rlnav: unknown command {argv[0]!r}; known: {known}", file=sys.stderr)
+        return 2
+    parser = build_parser(only) if only else argparse.ArgumentParser(prog="rlnav")
+    if not only:
+        parser = _help_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+
+
+def _help_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rlnav", description="rlnav: RL local planner for mobile robots over Zenoh")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (_, help_) in COMMANDS.items():
+        sub.add_parser(name, help=help_)
+    return parser
+
+
+if __name__ == "__main__":
+    sys.exit(main())

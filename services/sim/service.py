@@ -1,0 +1,260 @@
+"""``rlnav sim``: the simulated robot on the bus, in real time or in lockstep (docs/protocol.md).
+
+Publishes ``odom``, ``scan``, ``plan``, ``goal`` (1 Hz and on change), ``episode`` events and the
+ground truth ``truth`` (pose and boxes, for evaluation and the dashboard); obeys ``cmd_vel``. A goal
+published on ``rlnav/<robot>/goal`` by anyone else replaces the current run's goal (planned anew).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from rlnav import messages as msg
+from rlnav.bus import Bus, RobotKeys, add_bus_args
+from rlnav.messages import Episode, Goal, Path, Twist
+from rlnav.metrics import run_metrics
+from rlnav.profile import PROFILES, get_profile
+from rlnav.runtime import stop_on_signals
+from rlnav.scenario import RunSetup, ScenarioError, load_scenario
+from services.sim.world import LidarConfig, Perturbation, World
+
+REPUBLISH_S = 1.0          # plan and goal: 1 Hz (Zenoh does not latch)
+LOCKSTEP_IDLE_S = 0.5      # lockstep: repeat the last scan after this much wall time without cmd_vel
+CMD_TIMEOUT_S = 0.5        # real time: the base stops when commands stop (motor-controller watchdog)
+PAUSE_AFTER_OUTCOME_S = 1.0
+
+
+class RunRecorder:
+    """Ground-truth record of one run: the evaluation JSON's per-run fields (DESIGN.md)."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self.traj: list[list[float]] = []
+        self.tracks: list[list[list[float]]] = [[] for _ in world.setup.obstacles]
+        self.min_clearance = math.inf
+        self.sample()
+
+    def sample(self) -> None:
+        w = self.world
+        self.traj.append([round(w.t, 4), w.x, w.y, w.yaw])
+        for track, (px, py) in zip(self.tracks, w.obstacle_positions()):
+            track.append([round(w.t, 4), px, py])
+        self.min_clearance = min(self.min_clearance, w.clearance)
+
+    def record(self) -> dict:
+        w = self.world
+        rec = {"seed": w.seed, "outcome": w.outcome, "trajectory": self.traj,
+               "planned_path": w.plan.tolist(), "goals": [list(g) for g in w.goals],
+               "obstacles": [{"size": list(o.size), "track": tr} for o, tr in zip(w.setup.obstacles, self.tracks)],
+               "min_clearance_m": self.min_clearance if math.isfinite(self.min_clearance) else 1e9}
+        rec.update(run_metrics(rec))
+        return rec
+
+
+class SimNode:
+    def __init__(self, bus: Bus, world: World, robot: str, base_seed: int, runs: int | None):
+        self.bus, self.world, self.keys = bus, world, RobotKeys(robot)
+        self.robot = robot
+        self.base_seed, self.runs = base_seed, runs
+        self.run_index = -1
+        self.clock = 0.0            # simulated seconds since this process started (lockstep stamps)
+        self.lockstep = False
+        self._last_plan_pub = -math.inf
+        self._goal_box = bus.inbox(self.keys.goal, maxsize=4, remote_only=True)
+        self.last_scan_bytes = b""
+        self.steps = 0
+
+    # ------------------------------------------------------------ publishing
+
+    def stamp(self) -> float:
+        return self.clock if self.lockstep else time.time()
+
+    def publish_plan_goal(self) -> None:
+        w, st = self.world, self.stamp()
+        self.bus.put(self.keys.plan, msg.encode_path(Path(stamp=st, points=w.plan)))
+        gx, gy = w.goal
+        self.bus.put(self.keys.goal, msg.encode_goal(Goal(stamp=st, x=gx, y=gy)))
+        self._last_plan_pub = time.monotonic()
+
+    def publish_state(self) -> None:
+        st = self.stamp()
+        self.bus.put(self.keys.odom, msg.encode_odom(self.world.odom(st)))
+        self.last_scan_bytes = msg.encode_scan(self.world.scan(st))
+        self.bus.put(self.keys.scan, self.last_scan_bytes)
+        self.bus.put(self.keys.truth, msg.pack({**self.world.truth(), "stamp": st}))
+
+    def maybe_republish(self) -> None:
+        if time.monotonic() - self._last_plan_pub >= REPUBLISH_S:
+            self.publish_plan_goal()
+            self.bus.put(f"rlnav/{self.robot}/sim/status",
+                         msg.pack({"dropped": dict(self.bus.dropped), "steps": self.steps,
+                                   "run": self.run_index, "lockstep": self.lockstep}))
+
+    def episode(self, event: str, **extra) -> None:
+        w = self.world
+        e = Episode(event=event, robot=self.robot, run=self.run_index, seed=w.seed,
+                    scenario=w.scenario.name, stamp=self.stamp(), outcome=w.outcome if event == "outcome" else None,
+                    time_s=w.t if event == "outcome" else None, extra=extra)
+        self.bus.put(self.keys.episode, msg.encode_episode(e))
+
+    # ------------------------------------------------------------ runs
+
+    def next_run(self) -> bool:
+        self.run_index += 1
+        if self.runs is not None and self.run_index >= self.runs:
+            return False
+        seed = self.base_seed + self.run_index
+        self.world.reset(seed)
+        self.recorder = RunRecorder(self.world)
+        self.episode("start", goals=[list(g) for g in self.world.goals], start=list(self.world.setup.start))
+        self.publish_plan_goal()
+        self.publish_state()
+        return True
+
+    def apply_goal_requests(self) -> None:
+        """A goal from outside (dashboard, user) replaces the current run's goals."""
+        for key, payload in self._goal_box.drain():
+            try:
+                g = msg.decode_goal(payload)
+            except msg.DecodeError as e:
+                self.bus.count_drop(key, e)
+                continue
+            w = self.world
+            setup = RunSetup(seed=w.seed, start=(w.x, w.y, w.yaw), goals=[(g.x, g.y)],
+                             obstacles=w.setup.obstacles)
+            t0 = w.t
+            w.reset(w.seed, setup)
+            w.t = t0  # keep the boxes where they were
+            self.recorder = RunRecorder(w)
+            self.publish_plan_goal()
+
+    def step(self, cmd: Twist) -> bool:
+        """One control period; publishes the new state; False when the run has ended."""
+        w = self.world
+        dt_before = w.t
+        info = w.step(cmd.v, cmd.w)
+        self.clock += w.t - dt_before
+        self.steps += 1
+        self.recorder.sample()
+        self.publish_state()
+        if info.goal_reached and w.outcome is None:
+            self.publish_plan_goal()
+        if w.outcome is not None:
+            self.episode("outcome", record=self.recorder.record())
+            return False
+        return True
+
+    # ------------------------------------------------------------ clocks
+
+    def run_lockstep(self, stop) -> None:
+        self.lockstep = True
+        cmd_box = self.bus.inbox(self.keys.cmd_vel, maxsize=1024, keep_latest=False)
+        if not self.next_run():
+            return
+        last = time.monotonic()
+        while not stop.is_set():
+            item = cmd_box.get(timeout=0.05)
+            self.maybe_republish()
+            self.apply_goal_requests()
+            if item is None:
+                if time.monotonic() - last >= LOCKSTEP_IDLE_S:
+                    # a client that joins late gets the last scan again, same stamp
+                    self.bus.put(self.keys.odom, msg.encode_odom(self.world.odom(self.clock)))
+                    self.bus.put(self.keys.scan, self.last_scan_bytes)
+                    last = time.monotonic()
+                continue
+            key, payload = item
+            try:
+                cmd = msg.decode_twist(payload)
+            except msg.DecodeError as e:
+                self.bus.count_drop(key, e)
+                continue
+            last = time.monotonic()
+            if not self.step(cmd) and not self.next_run():
+                return
+
+    def run_realtime(self, stop) -> None:
+        self.lockstep = False
+        cmd = Twist()
+        cmd_at = -math.inf
+
+        def on_cmd(key, t: Twist):
+            nonlocal cmd, cmd_at
+            cmd, cmd_at = t, time.monotonic()
+
+        self.bus.on(self.keys.cmd_vel, msg.decode_twist, on_cmd, maxsize=8)
+        if not self.next_run():
+            return
+        period = self.world.dt
+        next_tick = time.monotonic() + period
+        while not stop.is_set():
+            delay = next_tick - time.monotonic()
+            if delay > 0:
+                stop.wait(delay)
+            next_tick += period
+            if next_tick < time.monotonic() - period:  # fell far behind: do not spiral
+                next_tick = time.monotonic() + period
+            self.maybe_republish()
+            self.apply_goal_requests()
+            c = cmd if time.monotonic() - cmd_at <= CMD_TIMEOUT_S else Twist()
+            if not self.step(c):
+                # keep publishing for a second with the robot stopped, then the next run
+                end = time.monotonic() + PAUSE_AFTER_OUTCOME_S
+                while time.monotonic() < end and not stop.is_set():
+                    stop.wait(period)
+                    self.publish_state()
+                if not self.next_run():
+                    return
+                next_tick = time.monotonic() + period
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def add_world_arguments(p) -> None:
+    """Options that shape the simulated world, shared by every command that builds one."""
+    p.add_argument("--scenario", required=True, help="scenario file (or a shipped name such as scn1b)")
+    p.add_argument("--profile", default="burger_sim", choices=sorted(PROFILES), help="robot profile")
+    p.add_argument("--period", type=float, default=0.1, help="control period in seconds (10 Hz)")
+    p.add_argument("--beams", type=int, default=360, help="lidar beams")
+    p.add_argument("--range-max", type=float, default=3.5, help="lidar maximum range (m)")
+    p.add_argument("--lidar-noise", type=float, default=0.0, help="lidar range noise std (m)")
+    p.add_argument("--lidar-dropout", type=float, default=0.0, help="probability of a dropped beam")
+
+
+def world_from_args(args) -> World:
+    sc = load_scenario(args.scenario)
+    if args.beams < 12 or args.beams > msg.MAX_BEAMS:
+        raise ScenarioError(f"--beams must be in [12, {msg.MAX_BEAMS}]")
+    return World(sc, get_profile(args.profile),
+                 LidarConfig(beams=args.beams, range_max=args.range_max, noise_std=args.lidar_noise,
+                             dropout=args.lidar_dropout), dt=args.period, perturbation=Perturbation())
+
+
+def add_arguments(p) -> None:
+    add_world_arguments(p)
+    add_bus_args(p)
+    p.add_argument("--lockstep", action="store_true",
+                   help="each cmd_vel advances one control period (else: real time)")
+    p.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i")
+    p.add_argument("--runs", type=int, default=None, help="stop after this many runs (default: forever)")
+
+
+def run(args) -> int:
+    try:
+        world = world_from_args(args)
+    except (ScenarioError, ValueError) as e:
+        print(f"rlnav sim: {e}", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    with Bus.from_args(args) as bus:
+        node = SimNode(bus, world, args.robot, args.seed, args.runs)
+        print(f"[rlnav] sim {world.scenario.name} robot={args.robot} "
+              f"{'lockstep' if args.lockstep else 'real-time'} period={world.dt}s", flush=True)
+        (node.run_lockstep if args.lockstep else node.run_realtime)(stop)
+    world.close()
+    return 0
