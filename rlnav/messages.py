@@ -101,8 +101,8 @@ class Episode:
 
 
 def stamp_to_dict(t: float) -> dict:
-    sec = math.floor(t)
-    return {"sec": int(sec), "nanosec": int(round((t - sec) * 1e9)) % 1_000_000_000}
+    ns = int(round(t * 1e9))
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
 
 
 def header(t: float, frame_id: str) -> dict:

@@ -1,0 +1,85 @@
+"""Real separate processes: a router, `rlnav sim`, and a scripted client that only uses the Zenoh keys."""
+
+import math
+import time
+
+from rlnav import messages as m
+from rlnav.bus import Bus, RobotKeys
+
+# Around the (1,3,1) box at the origin by its +y side, then along the path to (11, 0).
+WAYPOINTS = [(-1.4, 0.0), (-0.9, 2.1), (0.9, 2.1), (1.8, 0.0), (11.0, 0.0)]
+
+
+def follow(odom, wp_i):
+    x, y = WAYPOINTS[wp_i]
+    if math.hypot(x - odom.x, y - odom.y) < 0.25 and wp_i < len(WAYPOINTS) - 1:
+        wp_i += 1
+        x, y = WAYPOINTS[wp_i]
+    err = math.atan2(y - odom.y, x - odom.x) - odom.yaw
+    err = (err + math.pi) % (2 * math.pi) - math.pi
+    v = 0.8 if abs(err) < 0.4 else 0.1
+    return m.Twist(v, max(-2.0, min(2.0, 3.0 * err))), wp_i
+
+
+def test_scripted_client_drives_scn1c_through_zenoh_lockstep(router, procs):
+    keys = RobotKeys("robot0")
+    with Bus(connect=[router]) as bus:
+        scans = bus.inbox(keys.scan, maxsize=16, keep_latest=False)
+        odoms = bus.inbox(keys.odom, maxsize=16)
+        episodes = bus.inbox(keys.episode, maxsize=16, keep_latest=False)
+        plans = bus.inbox(keys.plan, maxsize=4)
+        procs.start("sim", "--scenario", "scn1c", "--lockstep", "--runs", "1", "--connect", router)
+        wp, outcome, n, odom, stamps = 0, None, 0, None, []
+        end = time.time() + 90
+        while outcome is None and time.time() < end:
+            for _, payload in odoms.drain():
+                odom = m.decode_odom(payload)
+            item = scans.get(timeout=0.2)
+            for _, payload in episodes.drain():
+                e = m.decode_episode(payload)
+                if e.event == "outcome":
+                    outcome, record = e.outcome, e.extra["record"]
+            if item is None or odom is None:
+                continue
+            scan = m.decode_scan(item[1])
+            stamps.append(scan.stamp)
+            cmd, wp = follow(odom, wp)
+            bus.put(keys.cmd_vel, m.encode_twist(cmd))
+            n += 1
+        assert outcome == "reached", (outcome, n, odom)
+        plan = m.decode_path(plans.get(timeout=2)[1])
+        assert abs(plan.points[-1][0] - 11.0) < 1e-6 and abs(plan.points[0][0] + 3.9) < 1e-6
+        # lockstep: scans stamped with simulated time, 0.1 s apart
+        steps = [b - a for a, b in zip(stamps, stamps[1:]) if b != a]
+        assert [round(s, 6) for s in steps[:50]] == [0.1] * 50
+        assert record["outcome"] == "reached" and record["min_clearance_m"] > 0
+        assert record["time_s"] > 14.9 / 1.0 and record["path_area_m2"] > 2.0
+        assert len(record["trajectory"]) > 100 and record["obstacles"][0]["size"] == [1.0, 3.0, 1.0]
+
+
+def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
+    keys = RobotKeys("robot0")
+    with Bus(connect=[router]) as bus:
+        scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
+        status = bus.inbox("rlnav/robot0/sim/status", maxsize=4)
+        procs.start("sim", "--scenario", "scn1b", "--lockstep", "--connect", router)
+        assert scans.get(timeout=30) is not None
+        for bad in (b"garbage", m.pack([1, 2]), m.pack({"linear": {"x": "a"}, "angular": {"z": 0}})):
+            bus.put(keys.cmd_vel, bad)
+        bus.put(keys.cmd_vel, m.encode_twist(m.Twist(float("inf"), 0.0)))  # stops, still a step
+        for _ in range(5):
+            bus.put(keys.cmd_vel, m.encode_twist(m.Twist(0.5, 0.0)))
+        got = []
+        end = time.time() + 10
+        while len(got) < 6 and time.time() < end:
+            it = scans.get(timeout=0.5)
+            if it:
+                got.append(m.decode_scan(it[1]).stamp)
+        assert len(set(got)) >= 6
+        end = time.time() + 5
+        while time.time() < end:
+            it = status.get(timeout=1.5)
+            if it and m.unpack(it[1])["dropped"].get(keys.cmd_vel, 0) >= 3:
+                break
+        else:
+            raise AssertionError("sim did not count the dropped messages")
