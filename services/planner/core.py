@@ -1,0 +1,367 @@
+"""The planner core, shaped like Nav2's controller server, free of I/O.
+
+One :class:`PlannerCore` owns what every local planner shares, once: the goal checker (0.2 m, paper
+Sect. 4), a progress checker with a recovery behaviour (back up, then rotate, like Nav2's behaviours),
+a velocity smoother (the robot profile's acceleration limits), the emergency stop, and a safety layer
+applied last to every plugin's output, like Nav2's collision monitor: zero velocity when the scan or
+odometry is older than 0.5 s, and a stop / slow-down zone from the raw scan ahead of (or behind) the
+robot that still allows turning in place.
+
+Use it in process (the trainer's greedy evaluation does)::
+
+    from services.planner.core import PlannerCore
+    core = PlannerCore("dqn", profile, model="models/dqn_default.rlnav")   # or "dwa", "teb", "qlearning"
+    core.set_plan(world.plan, world.goals)             # (N, 2) points, [(x, y), ...] goals in order
+    v, w, status = core.compute(now, (x, y, yaw), (v, w), scan)   # scan: rlnav.messages.Scan
+    # ``now`` is on the clock of ``scan.stamp`` (the sim's clock in lockstep); pass ``odom_stamp`` and
+    # ``scan_stamp`` when the data's age is measured on another clock (the service uses receive times).
+
+``status`` is one of ``idle`` (no plan), ``no_data``, ``stale``, ``estop``, ``arrived``, ``driving``,
+``slowdown``, ``safety_stop``, ``recovery``, ``plugin_error``. Plugins implement :class:`LocalPlanner`
+and are chosen by name (:data:`PLUGINS`); an unknown name lists the known ones.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from rlnav.geometry import closest_point_on_path, wrap_angle
+from rlnav.messages import Scan
+from rlnav.profile import RobotProfile
+
+# name -> "module:class"; loaded on demand so a numpy-only plugin never imports torch.
+PLUGINS: dict[str, str] = {
+    "dqn": "services.planner.rl:DQNPlanner",
+    "qlearning": "services.planner.rl:QLearningPlanner",
+    "dwa": "services.planner.dwa:DWAPlanner",
+    "teb": "services.planner.teb:TEBPlanner",
+}
+
+
+class LocalPlanner:
+    """The plugin interface (Nav2's ``nav2_core::Controller``, trimmed to what we use)."""
+    name = "base"
+    DEFAULTS: dict = {}
+
+    def configure(self, profile: RobotProfile, params: dict | None = None) -> None:
+        params = dict(params or {})
+        unknown = set(params) - set(self.DEFAULTS)
+        if unknown:
+            raise ValueError(f"{self.name}: unknown parameter(s) {sorted(unknown)}; "
+                             f"known: {', '.join(sorted(self.DEFAULTS))}")
+        self.profile = profile
+        self.params = {**self.DEFAULTS, **params}
+
+    def set_plan(self, points: np.ndarray, goals) -> None:
+        self.plan = np.asarray(points, dtype=float).reshape(-1, 2)
+        self.goals = [tuple(map(float, g)) for g in goals]
+
+    def reset(self) -> None:
+        """Forget internal state (after a recovery or a new run)."""
+
+    def compute_velocity(self, pose, velocity, scan: Scan) -> tuple[float, float]:
+        raise NotImplementedError
+
+
+def make_plugin(name: str, profile: RobotProfile, params: dict | None = None, model=None) -> LocalPlanner:
+    if name not in PLUGINS:
+        raise ValueError(f"unknown planner plugin {name!r}; known: {', '.join(PLUGINS)}")
+    module, cls = PLUGINS[name].split(":")
+    plugin = getattr(importlib.import_module(module), cls)()
+    if model is not None or hasattr(plugin, "load_model"):
+        plugin.model_source = model
+    plugin.configure(profile, params)
+    return plugin
+
+
+# ---------------------------------------------------------------- scan helpers
+
+
+def scan_points_robot(scan: Scan, max_range: float | None = None) -> np.ndarray:
+    """Returns of a scan as (P, 2) points in the robot frame (beams with no return dropped)."""
+    r = np.asarray(scan.ranges, dtype=np.float64)
+    ok = np.isfinite(r) & (r < scan.range_max) & (r >= scan.range_min)
+    if max_range is not None:
+        ok &= r <= max_range
+    a = scan.angles()[ok]
+    r = r[ok]
+    return np.column_stack([r * np.cos(a), r * np.sin(a)])
+
+
+def scan_points_world(scan: Scan, pose, max_range: float | None = None) -> np.ndarray:
+    x, y, yaw = pose
+    p = scan_points_robot(scan, max_range)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.column_stack([x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]])
+
+
+def carrot(plan: np.ndarray, pose, lookahead: float) -> tuple[np.ndarray, float, float]:
+    """The point ``lookahead`` metres along the plan past the robot's closest point (pure-pursuit
+    carrot); also the arc length of that closest point and the plan's length."""
+    from rlnav.geometry import point_at_arclength, path_length
+    _, _, s, _ = closest_point_on_path(plan, pose[:2])
+    return point_at_arclength(plan, s + lookahead), s, path_length(plan)
+
+
+# ---------------------------------------------------------------- shared parts
+
+
+@dataclass
+class CoreParams:
+    """Parameters of the shared parts; Nav2 defaults where Nav2 has one."""
+    control_period: float = 0.1        # s, 10 Hz (DESIGN.md)
+    goal_tolerance: float = 0.2        # m (paper Sect. 4: a 0.2 m circle around the goal)
+    stale_after: float = 0.5           # s, scan/odom older than this stop the robot (issue 4)
+    progress_radius: float = 0.5       # m, Nav2 SimpleProgressChecker.required_movement_radius
+    progress_time: float = 10.0        # s, Nav2 SimpleProgressChecker.movement_time_allowance
+    recovery_backup: float = 0.15      # m backed up first (Nav2 BackUp behaviour, shortened)
+    recovery_backup_speed: float = 0.1 # m/s
+    recovery_spin: float = math.pi / 2 # rad turned next (Nav2 Spin behaviour default 1.57)
+    recovery_spin_speed: float = 1.0   # rad/s
+    recovery_timeout: float = 6.0      # s, give up a recovery that does not complete
+    stop_distance: float = 0.05        # m ahead of the body: stop zone (inside the agents' clearance)
+    zone_margin: float = 0.03          # m added each side of the body to the stop / slow-down corridor
+    zone_length: float = 1.5           # m ahead considered by the slow-down zone
+    smoother: bool = True              # velocity smoother on
+
+
+class GoalChecker:
+    """Nav2 SimpleGoalChecker without the heading (the paper ignores the final heading)."""
+
+    def __init__(self, tolerance: float):
+        self.tol = tolerance
+        self.goals: list[tuple[float, float]] = []
+        self.index = 0
+
+    def set_goals(self, goals) -> None:
+        self.goals, self.index = [tuple(g) for g in goals], 0
+
+    def update(self, x: float, y: float) -> bool:
+        """Advance past reached goals; True once the last one is reached."""
+        while self.index < len(self.goals) and math.hypot(x - self.goals[self.index][0],
+                                                          y - self.goals[self.index][1]) <= self.tol:
+            self.index += 1
+        return bool(self.goals) and self.index >= len(self.goals)
+
+
+class ProgressChecker:
+    """Nav2 SimpleProgressChecker: the robot must move ``radius`` within ``allowance`` seconds."""
+
+    def __init__(self, radius: float, allowance: float):
+        self.radius, self.allowance = radius, allowance
+        self.reset()
+
+    def reset(self) -> None:
+        self.base = None
+
+    def check(self, now: float, x: float, y: float) -> bool:
+        """False when progress has stalled."""
+        if self.base is None or math.hypot(x - self.base[1], y - self.base[2]) > self.radius:
+            self.base = (now, x, y)
+            return True
+        return now - self.base[0] <= self.allowance
+
+
+class Recovery:
+    """Back up a little (if the rear is free), then turn in place towards the freer side."""
+
+    def __init__(self, p: CoreParams):
+        self.p = p
+        self.active = False
+        self.count = 0
+
+    def start(self, now: float, pose, scan: Scan | None) -> None:
+        self.active, self.phase, self.t0 = True, "backup", now
+        self.start_pose = tuple(pose)
+        self.count += 1
+        side = 1.0
+        if scan is not None:
+            r, a = scan.clean_ranges(), scan.angles()
+            left, right = r[(a > 0.2) & (a < 2.0)], r[(a < -0.2) & (a > -2.0)]
+            side = 1.0 if (left.mean() if len(left) else 0) >= (right.mean() if len(right) else 0) else -1.0
+        self.side = side
+
+    def command(self, now: float, pose) -> tuple[float, float]:
+        x0, y0, yaw0 = self.start_pose
+        if now - self.t0 > self.p.recovery_timeout:
+            self.active = False
+            return 0.0, 0.0
+        if self.phase == "backup":
+            if math.hypot(pose[0] - x0, pose[1] - y0) < self.p.recovery_backup:
+                return -self.p.recovery_backup_speed, 0.0
+            self.phase, self.yaw_start = "spin", pose[2]
+        if abs(wrap_angle(pose[2] - self.yaw_start)) < self.p.recovery_spin:
+            return 0.0, self.side * self.p.recovery_spin_speed
+        self.active = False
+        return 0.0, 0.0
+
+
+class VelocitySmoother:
+    """Nav2 velocity_smoother in open loop: steps between commands bounded by the profile's accelerations."""
+
+    def __init__(self, profile: RobotProfile, dt: float):
+        self.profile, self.dt = profile, dt
+        self.last = (0.0, 0.0)
+
+    def __call__(self, v: float, w: float) -> tuple[float, float]:
+        lv, lw = self.last
+        dv, dw = self.profile.max_acc_v * self.dt, self.profile.max_acc_w * self.dt
+        return min(max(v, lv - dv), lv + dv), min(max(w, lw - dw), lw + dw)
+
+
+def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams) -> tuple[float, str]:
+    """Collision-monitor zones on the raw scan: the corridor the body sweeps straight ahead (behind
+    when reversing). A return within ``stop_distance`` of the body stops the robot; farther, the speed
+    is capped to what can still stop before the stop zone at the profile's deceleration, one control
+    period of latency included. Turning in place is never limited (the body is a circle)."""
+    if v == 0.0:
+        return 0.0, "ok"
+    pts = scan_points_robot(scan, max_range=p.zone_length + profile.radius)
+    if len(pts) == 0:
+        return v, "ok"
+    fwd = pts[:, 0] if v > 0 else -pts[:, 0]
+    half = profile.radius + p.zone_margin
+    inside = (fwd > 0) & (np.abs(pts[:, 1]) < half)
+    if not inside.any():
+        return v, "ok"
+    r2 = profile.radius ** 2
+    gap = fwd[inside] - np.sqrt(np.maximum(r2 - pts[inside, 1] ** 2, 0.0))
+    d = float(gap.min()) - p.stop_distance
+    if d <= 0.0:
+        return 0.0, "safety_stop"
+    a, dt = profile.max_acc_v, p.control_period
+    vmax = -a * dt + math.sqrt((a * dt) ** 2 + 2.0 * a * d)   # v*dt + v^2/(2a) = d
+    if abs(v) > vmax:
+        return math.copysign(vmax, v), "slowdown"
+    return v, "ok"
+
+
+# ---------------------------------------------------------------- the core
+
+
+class PlannerCore:
+    """The controller server's logic for one robot (see the module docstring)."""
+
+    def __init__(self, plugin_name: str, profile: RobotProfile, model=None, params: dict | None = None,
+                 core_params: CoreParams | dict | None = None):
+        if isinstance(core_params, dict):
+            known = {f.name for f in fields(CoreParams)}
+            bad = set(core_params) - known
+            if bad:
+                raise ValueError(f"unknown core parameter(s) {sorted(bad)}; known: {', '.join(sorted(known))}")
+            core_params = replace(CoreParams(), **core_params)
+        self.p = core_params or CoreParams()
+        self.profile = profile
+        self.plugin_name = plugin_name
+        self.plugin = make_plugin(plugin_name, profile, params, model)
+        self.goal_checker = GoalChecker(self.p.goal_tolerance)
+        self.progress = ProgressChecker(self.p.progress_radius, self.p.progress_time)
+        self.recovery = Recovery(self.p)
+        self.smoother = VelocitySmoother(profile, self.p.control_period)
+        self.estop = False
+        self.plan: np.ndarray | None = None
+        self.goals: list = []
+        self.plugin_errors = 0
+        self.last_error = ""
+        self.status = "idle"
+        self.last_cmd = (0.0, 0.0)
+
+    # ------------------------------------------------------------ inputs
+
+    def set_plan(self, points, goals=None) -> None:
+        """A new global plan (and the goals it passes through, in order; default its last point)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(pts) == 0:
+            raise ValueError("empty plan")
+        goals = [tuple(pts[-1])] if not goals else [tuple(map(float, g)) for g in goals]
+        self.plan, self.goals = pts, goals
+        self.goal_checker.set_goals(goals)
+        self.plugin.set_plan(pts, goals)
+        self.reset()
+
+    def reset(self) -> None:
+        self.plugin.reset()
+        self.progress.reset()
+        self.recovery.active = False
+        self.smoother.last = (0.0, 0.0)
+
+    def clear_plan(self) -> None:
+        self.plan, self.goals = None, []
+
+    def set_estop(self, stop: bool) -> None:
+        self.estop = bool(stop)
+
+    def load_model(self, data) -> None:
+        """New weights for a learned plugin; raises ValueError for a plugin without a model or a
+        model for another plugin/network (the old one stays)."""
+        if not hasattr(self.plugin, "load_model"):
+            raise ValueError(f"plugin {self.plugin_name!r} takes no model")
+        self.plugin.load_model(data)
+
+    # ------------------------------------------------------------ the decision
+
+    def _stop(self, status: str) -> tuple[float, float, str]:
+        self.status, self.last_cmd = status, (0.0, 0.0)
+        self.smoother.last = (0.0, 0.0)
+        return 0.0, 0.0, status
+
+    def compute(self, now: float, pose, vel, scan: Scan | None, scan_stamp: float | None = None,
+                odom_stamp: float | None = None) -> tuple[float, float, str]:
+        """One control decision: ``(v, w, status)``."""
+        if self.estop:
+            self.progress.reset()
+            return self._stop("estop")
+        if scan is None or pose is None:
+            self.progress.reset()
+            return self._stop("no_data")
+        scan_stamp = scan.stamp if scan_stamp is None else scan_stamp
+        odom_stamp = now if odom_stamp is None else odom_stamp
+        if now - scan_stamp > self.p.stale_after or now - odom_stamp > self.p.stale_after:
+            self.progress.reset()
+            return self._stop("stale")
+        if self.plan is None:
+            self.progress.reset()
+            return self._stop("idle")
+        x, y, yaw = map(float, pose)
+        if self.goal_checker.update(x, y):
+            self.progress.reset()
+            return self._stop("arrived")
+
+        status = "driving"
+        if self.recovery.active:
+            v, w = self.recovery.command(now, (x, y, yaw))
+            status = "recovery"
+            if not self.recovery.active:       # done: the plugin starts afresh
+                self.plugin.reset()
+                self.progress.reset()
+        elif not self.progress.check(now, x, y):
+            self.recovery.start(now, (x, y, yaw), scan)
+            v, w = self.recovery.command(now, (x, y, yaw))
+            status = "recovery"
+        else:
+            try:
+                v, w = self.plugin.compute_velocity((x, y, yaw), tuple(map(float, vel)), scan)
+                v, w = float(v), float(w)
+                if not (math.isfinite(v) and math.isfinite(w)):
+                    raise ValueError(f"non-finite command ({v}, {w})")
+            except Exception as e:   # a plugin fault stops the robot, never the server
+                self.plugin_errors += 1
+                self.last_error = f"{type(e).__name__}: {e}"
+                return self._stop("plugin_error")
+
+        v, w = self.profile.clamp(v, w)
+        if self.p.smoother:
+            v, w = self.smoother(v, w)
+        v, zone = safety_limit(v, scan, self.profile, self.p)
+        if zone != "ok":
+            status = zone
+        self.smoother.last = (v, w)
+        self.status, self.last_cmd = status, (v, w)
+        return v, w, status
+
+    def distance_to_plan(self, x: float, y: float) -> float:
+        return closest_point_on_path(self.plan, (x, y))[0] if self.plan is not None else math.inf
