@@ -56,8 +56,12 @@ class RunRecorder:
 
 
 class SimNode:
-    def __init__(self, bus: Bus, world: World, robot: str, base_seed: int, runs: int | None):
-        self.bus, self.world, self.keys = bus, world, RobotKeys(robot)
+    """The sim on the bus. With several worlds (scenarios), the runs drive them in turn."""
+
+    def __init__(self, bus: Bus, worlds: list[World], robot: str, base_seed: int, runs: int | None):
+        self.worlds = worlds
+        self.world = worlds[0]
+        self.bus, self.keys = bus, RobotKeys(robot)
         self.robot = robot
         self.base_seed, self.runs = base_seed, runs
         self.run_index = -1
@@ -108,6 +112,7 @@ class SimNode:
         if self.runs is not None and self.run_index >= self.runs:
             return False
         seed = self.base_seed + self.run_index
+        self.world = self.worlds[self.run_index % len(self.worlds)]
         self.world.reset(seed)
         self.recorder = RunRecorder(self.world)
         self.episode("start", goals=[list(g) for g in self.world.goals], start=list(self.world.setup.start))
@@ -217,7 +222,8 @@ class SimNode:
 
 def add_world_arguments(p) -> None:
     """Options that shape the simulated world, shared by every command that builds one."""
-    p.add_argument("--scenario", required=True, help="scenario file (or a shipped name such as scn1b)")
+    p.add_argument("--scenario", required=True,
+                   help="scenario file or shipped name (scn1b); for rlnav sim a comma list drives them in turn")
     p.add_argument("--profile", default="burger_sim", choices=sorted(PROFILES), help="robot profile")
     p.add_argument("--period", type=float, default=0.1, help="control period in seconds (10 Hz)")
     p.add_argument("--beams", type=int, default=360, help="lidar beams")
@@ -226,8 +232,8 @@ def add_world_arguments(p) -> None:
     p.add_argument("--lidar-dropout", type=float, default=0.0, help="probability of a dropped beam")
 
 
-def world_from_args(args) -> World:
-    sc = load_scenario(args.scenario)
+def world_from_args(args, scenario: str | None = None) -> World:
+    sc = load_scenario(scenario or args.scenario)
     if args.beams < 12 or args.beams > msg.MAX_BEAMS:
         raise ScenarioError(f"--beams must be in [12, {msg.MAX_BEAMS}]")
     return World(sc, get_profile(args.profile),
@@ -246,15 +252,16 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     try:
-        world = world_from_args(args)
+        worlds = [world_from_args(args, s) for s in args.scenario.split(",")]
     except (ScenarioError, ValueError) as e:
         print(f"rlnav sim: {e}", file=sys.stderr)
         return 2
     stop = stop_on_signals()
     with Bus.from_args(args) as bus:
-        node = SimNode(bus, world, args.robot, args.seed, args.runs)
-        print(f"[rlnav] sim {world.scenario.name} robot={args.robot} "
-              f"{'lockstep' if args.lockstep else 'real-time'} period={world.dt}s", flush=True)
+        node = SimNode(bus, worlds, args.robot, args.seed, args.runs)
+        print(f"[rlnav] sim {args.scenario} robot={args.robot} "
+              f"{'lockstep' if args.lockstep else 'real-time'} period={args.period}s", flush=True)
         (node.run_lockstep if args.lockstep else node.run_realtime)(stop)
-    world.close()
+    for w in worlds:
+        w.close()
     return 0

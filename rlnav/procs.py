@@ -1,0 +1,130 @@
+"""Starting and supervising rlnav's processes: ``rlnav up``, private routers for eval and training.
+
+Each child runs in its own process group (so a Ctrl-C reaches only us, and we stop the children in
+order); a child that dies is restarted with a back-off when asked for, and it resumes from what it
+saved (the trainer's checkpoint, the dashboard's database).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_port(port: int, host: str = "127.0.0.1", timeout: float = 15.0) -> None:
+    end = time.time() + timeout
+    while time.time() < end:
+        with socket.socket() as s:
+            if s.connect_ex((host, port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"nothing listens on {host}:{port} after {timeout:.0f} s")
+
+
+def rlnav_argv(*args: str) -> list[str]:
+    """The command line of an rlnav subcommand under this interpreter."""
+    return [sys.executable, "-m", "rlnav.cli", *args]
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    restart: bool = True
+    env: dict = field(default_factory=dict)
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    next_start: float = 0.0
+    log: object = None
+
+
+class Supervisor:
+    def __init__(self, log_dir: str | None = None, quiet: bool = False):
+        self.children: list[Child] = []
+        self.log_dir = log_dir
+        self.quiet = quiet
+
+    def start(self, name: str, argv: list[str], restart: bool = True, env: dict | None = None) -> Child:
+        c = Child(name, argv, restart, env or {})
+        self.children.append(c)
+        self._spawn(c)
+        return c
+
+    def _spawn(self, c: Child) -> None:
+        out = None
+        if self.log_dir:
+            os.makedirs(self.log_dir, exist_ok=True)
+            c.log = open(os.path.join(self.log_dir, f"{c.name}.log"), "ab")
+            out = c.log
+        elif self.quiet:
+            out = subprocess.DEVNULL
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **c.env}
+        c.proc = subprocess.Popen(c.argv, env=env, start_new_session=True, stdout=out,
+                                  stderr=subprocess.STDOUT if out is not None else None)
+
+    def poll(self) -> list[str]:
+        """Restart children that died (back-off 1, 2, 4 ... 30 s); returns the names of the dead ones."""
+        dead = []
+        now = time.monotonic()
+        for c in self.children:
+            if c.proc is None or c.proc.poll() is None:
+                continue
+            dead.append(c.name)
+            if not c.restart:
+                continue
+            if c.next_start == 0.0:
+                delay = min(30.0, 2.0 ** min(c.restarts, 5))
+                c.next_start = now + delay
+                print(f"[rlnav up] {c.name} exited with {c.proc.returncode}; restarting in {delay:.0f} s", flush=True)
+            elif now >= c.next_start:
+                c.restarts += 1
+                c.next_start = 0.0
+                self._spawn(c)
+        return dead
+
+    def stop_all(self, timeout: float = 8.0) -> None:
+        """SIGTERM every child (last started first), then SIGKILL what is left after ``timeout``."""
+        for c in reversed(self.children):
+            if c.proc and c.proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(c.proc.pid, signal.SIGTERM)
+        end = time.monotonic() + timeout
+        for c in reversed(self.children):
+            if c.proc is None:
+                continue
+            try:
+                c.proc.wait(max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(c.proc.pid, signal.SIGKILL)
+                c.proc.wait()
+            if c.log:
+                c.log.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop_all()
+
+
+@contextlib.contextmanager
+def private_router(sup: Supervisor):
+    """A router on a free loopback port for one command's own processes; yields its endpoint."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    sup.start("router", rlnav_argv("router", "--listen", ep), restart=False)
+    wait_port(port)
+    yield ep

@@ -1,0 +1,219 @@
+"""``rlnav bench sim`` and ``rlnav bench loop``: the simulator's figures.
+
+- sim: steps per second of one World (360-beam lidar, one box) in this process, and a cProfile
+  breakdown of where a step's time goes.
+- loop: the lockstep loop between a real ``rlnav sim --lockstep`` process and this process as the
+  client (each scan answered with a cmd_vel), peer to peer and through a router; then the real-time
+  latency from a scan's publication to the cmd_vel's arrival, between two processes.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import os
+import pstats
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from rlnav import messages as msg
+from rlnav.bus import Bus, RobotKeys
+
+
+def add_sim_arguments(p) -> None:
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--scenario", default="scn1b")
+    p.add_argument("--beams", type=int, default=360)
+
+
+def run_sim(args) -> int:
+    from rlnav.scenario import load_scenario
+    from services.sim.world import LidarConfig, World
+
+    world = World(load_scenario(args.scenario), lidar=LidarConfig(beams=args.beams))
+    rng = np.random.default_rng(0)
+    cmds = rng.uniform([0.0, -1.0], [1.0, 1.0], size=(args.steps, 2))
+
+    def loop(n):
+        world.reset(0)
+        for i in range(n):
+            if world.outcome is not None:
+                world.reset(i)
+            world.step(*cmds[i])
+            world.ranges()
+
+    loop(200)  # warm up
+    t0 = time.perf_counter()
+    loop(args.steps)
+    dt = time.perf_counter() - t0
+    print(f"bench sim: {args.steps} steps ({args.beams}-beam lidar, {args.scenario}) in {dt:.2f} s "
+          f"= {args.steps / dt:,.0f} steps/s ({dt / args.steps * 1e3:.3f} ms/step)")
+    t0 = time.perf_counter()
+    for _ in range(args.steps):
+        world.ranges()
+    ray = (time.perf_counter() - t0) / args.steps
+    print(f"bench sim: one 360-beam scan (rayTestBatch + numpy) {ray * 1e3:.3f} ms")
+    prof = cProfile.Profile()
+    prof.enable()
+    loop(min(args.steps, 3000))
+    prof.disable()
+    st = pstats.Stats(prof)
+    total = sum(v[3] for v in st.stats.values() if v[3] > 0) or 1.0
+    rows = sorted(st.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:8]
+    print("bench sim: profile (own time, top 8):")
+    tt = sum(v[2] for v in st.stats.values())
+    for (f, line, name), v in rows:
+        print(f"  {v[2] / tt * 100:5.1f}%  {name} ({os.path.basename(f)}:{line})")
+    world.close()
+    return 0
+
+
+# ---------------------------------------------------------------- loop
+
+
+def add_loop_arguments(p) -> None:
+    p.add_argument("--steps", type=int, default=3000, help="lockstep steps per measurement")
+    p.add_argument("--scans", type=int, default=2500, help="scans for the real-time latency")
+    p.add_argument("--rate", type=float, default=100.0, help="scan rate (Hz) for the latency measurement")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_port(port, timeout=15.0):
+    end = time.time() + timeout
+    while time.time() < end:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"port {port}")
+
+
+def _spawn(*args) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *args], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def _kill(*ps):
+    for p in ps:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+    for p in ps:
+        try:
+            p.wait(5)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+
+
+def _lockstep_client(bus: Bus, steps: int) -> float:
+    keys = RobotKeys("bench")
+    scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
+    if scans.get(timeout=30) is None:
+        raise RuntimeError("no scan from the sim")
+    cmd = msg.encode_twist(msg.Twist(0.3, 0.2))
+    scans.drain()
+    bus.put(keys.cmd_vel, cmd)
+    n, t0 = 0, time.perf_counter()
+    while n < steps:
+        item = scans.get(timeout=2.0)
+        if item is None:  # the sim's idle repeat would have come; re-kick
+            bus.put(keys.cmd_vel, cmd)
+            continue
+        msg.decode_scan(item[1])
+        bus.put(keys.cmd_vel, cmd)
+        n += 1
+    return n / (time.perf_counter() - t0)
+
+
+def run_loop(args) -> int:
+    # Peer to peer: the sim listens, this client connects to it directly (no router).
+    port = _free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    sim = _spawn("rlnav.cli", "sim", "--scenario", "scn1c", "--lockstep", "--robot", "bench",
+                 "--mode", "peer", "--listen", ep, "--connect", ep)
+    try:
+        _wait_port(port)
+        with Bus(connect=[ep], mode="peer") as bus:
+            p2p = _lockstep_client(bus, args.steps)
+    finally:
+        _kill(sim)
+    print(f"bench loop: lockstep peer to peer   {p2p:,.0f} steps/s (target >= 800)")
+    # Through a router.
+    rport = _free_port()
+    rep = f"tcp/127.0.0.1:{rport}"
+    router = _spawn("rlnav.cli", "router", "--listen", rep)
+    try:
+        _wait_port(rport)
+        sim = _spawn("rlnav.cli", "sim", "--scenario", "scn1c", "--lockstep", "--robot", "bench", "--connect", rep)
+        try:
+            with Bus(connect=[rep]) as bus:
+                via = _lockstep_client(bus, args.steps)
+        finally:
+            _kill(sim)
+        print(f"bench loop: lockstep via router     {via:,.0f} steps/s (target >= 500)")
+        # Real time: scans published faster than 10 Hz; an echo process answers each with a cmd_vel.
+        echo = _spawn("services.sim.bench", "echo", rep)
+        try:
+            lat = _latency(rep, args.scans, args.rate)
+        finally:
+            _kill(echo)
+    finally:
+        _kill(router)
+    p50, p99 = np.percentile(lat, [50, 99]) * 1e3
+    print(f"bench loop: real-time scan -> cmd_vel latency over {len(lat)} scans at {args.rate:.0f} Hz, "
+          f"via router: p50 {p50:.3f} ms, p99 {p99:.3f} ms (target p99 < 2 ms)")
+    return 0
+
+
+def _latency(ep: str, scans: int, rate: float) -> np.ndarray:
+    """Publish scans (real 360-beam payloads) at ``rate`` and time each echoed cmd_vel's arrival."""
+    keys = RobotKeys("bench")
+    with Bus(connect=[ep]) as bus:
+        box = bus.inbox(keys.cmd_vel, maxsize=4096, keep_latest=False)
+        ranges = np.full(360, 2.0, dtype=np.float32)
+        out = []
+        # wait until the echo answers
+        end = time.time() + 20
+        while time.time() < end:
+            bus.put(keys.scan, msg.encode_scan(msg.Scan(-1.0, -np.pi, np.pi / 180, 0.12, 3.5, ranges)))
+            if box.get(timeout=0.2):
+                break
+        box.drain()
+        period = 1.0 / rate
+        for i in range(scans):
+            payload = msg.encode_scan(msg.Scan(float(i), -np.pi, np.pi / 180, 0.12, 3.5, ranges))
+            t0 = time.perf_counter()
+            bus.put(keys.scan, payload)
+            item = box.get(timeout=1.0)
+            if item is not None:
+                out.append(time.perf_counter() - t0)
+            time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+        return np.array(out)
+
+
+def _echo(ep: str) -> None:
+    """The client side of the latency benchmark: decode each scan, answer with a cmd_vel."""
+    keys = RobotKeys("bench")
+    with Bus(connect=[ep]) as bus:
+        scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
+        cmd = msg.encode_twist(msg.Twist(0.2, 0.0))
+        while True:
+            item = scans.get(timeout=1.0)
+            if item is not None:
+                msg.decode_scan(item[1])
+                bus.put(keys.cmd_vel, cmd)
+
+
+add_arguments, run = add_sim_arguments, run_sim
+
+if __name__ == "__main__" and sys.argv[1:2] == ["echo"]:
+    signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
+    _echo(sys.argv[2])
