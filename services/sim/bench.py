@@ -47,16 +47,21 @@ def run_sim(args) -> int:
             world.ranges()
 
     loop(200)  # warm up
+    world.casts = 0
     t0 = time.perf_counter()
     loop(args.steps)
     dt = time.perf_counter() - t0
-    print(f"bench sim: {args.steps} steps ({args.beams}-beam lidar, {args.scenario}) in {dt:.2f} s "
-          f"= {args.steps / dt:,.0f} steps/s ({dt / args.steps * 1e3:.3f} ms/step)")
+    print(f"bench sim: {args.steps} steps ({args.beams}-beam lidar, {args.scenario}, random commands) in {dt:.2f} s "
+          f"= {args.steps / dt:,.0f} steps/s ({dt / args.steps * 1e3:.3f} ms/step); "
+          f"the box was in lidar range (rays cast) on {world.casts / args.steps:.0%} of steps")
+    # Worst case: the box always in range, every step casts all its rays.
+    world.reset(0)
+    world.x, world.y = -1.5, 0.3
     t0 = time.perf_counter()
     for _ in range(args.steps):
         world.ranges()
     ray = (time.perf_counter() - t0) / args.steps
-    print(f"bench sim: one 360-beam scan (rayTestBatch + numpy) {ray * 1e3:.3f} ms")
+    print(f"bench sim: one {args.beams}-beam scan with the box in range (rayTestBatch + numpy) {ray * 1e3:.3f} ms")
     prof = cProfile.Profile()
     prof.enable()
     loop(min(args.steps, 3000))

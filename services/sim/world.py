@@ -75,6 +75,7 @@ class World:
         self._from = np.zeros((n, 3))
         self._to = np.zeros((n, 3))
         self.setup: RunSetup | None = None
+        self.casts = 0                  # ray batches actually cast (benchmarks report it)
         self.rng = np.random.default_rng(0)
 
     # ------------------------------------------------------------ building
@@ -220,29 +221,32 @@ class World:
     def ranges(self) -> np.ndarray:
         """One lidar sweep: 360 rays from the lidar's height, PyBullet's rayTestBatch."""
         L = self.lidar
-        ang = self.yaw
-        c, s = math.cos(ang), math.sin(ang)
-        dx = c * self._cos - s * self._sin
-        dy = s * self._cos + c * self._sin
-        z = self.profile.lidar_height
-        # Rays start at range_min, outside the robot's own body, which they must not see.
-        f, t = self._from, self._to
-        f[:, 0] = self.x + dx * L.range_min
-        f[:, 1] = self.y + dy * L.range_min
-        f[:, 2] = z
-        t[:, 0] = self.x + dx * L.range_max
-        t[:, 1] = self.y + dy * L.range_max
-        t[:, 2] = z
-        hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
-        frac = np.fromiter((h[2] for h in hits), dtype=np.float64, count=len(hits))
-        hit = np.fromiter((h[0] >= 0 for h in hits), dtype=bool, count=len(hits))
-        r = L.range_min + frac * (L.range_max - L.range_min)
-        if L.noise_std > 0:
-            r = r + self.rng.normal(0.0, L.noise_std, r.shape)
-        r = np.where(hit, np.clip(r, L.range_min, L.range_max), np.inf)
+        n = L.beams
+        if self._clearance() + self.profile.radius > L.range_max + 1e-6:
+            # Our own broadphase: nothing lies within range, so no ray can hit (saves the batch).
+            r = np.full(n, np.inf, dtype=np.float32)
+        else:
+            c, s = math.cos(self.yaw), math.sin(self.yaw)
+            dx = c * self._cos - s * self._sin
+            dy = s * self._cos + c * self._sin
+            # Rays start at range_min, outside the robot's own body, which they must not see.
+            f, t = self._from, self._to
+            f[:, 0] = self.x + dx * L.range_min
+            f[:, 1] = self.y + dy * L.range_min
+            f[:, 2] = t[:, 2] = self.profile.lidar_height
+            t[:, 0] = self.x + dx * L.range_max
+            t[:, 1] = self.y + dy * L.range_max
+            hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
+            self.casts += 1
+            ids, _, frac = list(zip(*hits))[:3]
+            hit = np.asarray(ids) >= 0
+            r = L.range_min + np.asarray(frac) * (L.range_max - L.range_min)
+            if L.noise_std > 0:
+                r = r + self.rng.normal(0.0, L.noise_std, n)
+            r = np.where(hit, np.clip(r, L.range_min, L.range_max), np.inf).astype(np.float32)
         if L.dropout > 0:
-            r[self.rng.random(r.shape) < L.dropout] = np.inf
-        return r.astype(np.float32)
+            r[self.rng.random(n) < L.dropout] = np.inf
+        return r
 
     def scan(self, stamp: float | None = None) -> Scan:
         return Scan(stamp=self.t if stamp is None else stamp, angle_min=float(self.beam_angles[0]),
