@@ -1,0 +1,1 @@
+"""The dashboard's HTTP API: one router per resource under ``routes/``."""
