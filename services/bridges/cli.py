@@ -1,0 +1,66 @@
+"""``rlnav bridge ros1|ros2``: a hardware bridge stands where the simulator stands (docs/bridges.md).
+
+``ros1`` is a rospy node: it runs under a Python that has both Debian's rospy and zenoh, ``.venv-ros``
+(made on demand, see ``rosenv.py``), into which this command re-executes itself. ``ros2`` speaks CDR
+over Zenoh directly (rosbags), as ``zenoh-bridge-ros2dds`` or ``rmw_zenoh`` lay the keys out.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from rlnav.bus import add_bus_args
+from rlnav.profile import PROFILES
+
+LAYOUTS = ("zenoh-bridge-ros2dds", "rmw_zenoh")
+
+
+def _common(p: argparse.ArgumentParser, plan_topic: str, goal_topic: str) -> None:
+    add_bus_args(p)
+    p.add_argument("--profile", default="turtlebot3_burger", choices=sorted(PROFILES),
+                   help="robot profile: commands are clamped into its velocity limits (the real Burger's by default)")
+    p.add_argument("--odom-frame", default="odom", help="frame of /odom; what the planner is given everything in")
+    p.add_argument("--map-frame", default="map",
+                   help="a plan or goal in this frame is moved into odom's with map -> odom from /tf")
+    p.add_argument("--scan-frame", action="append", default=[], metavar="FRAME",
+                   help="accepted LaserScan frame (repeatable; default: any)")
+    p.add_argument("--max-nan-fraction", type=float, default=0.25,
+                   help="drop a scan with more NaN beams than this fraction (a faulty sensor)")
+    p.add_argument("--scan-topic", default="/scan")
+    p.add_argument("--odom-topic", default="/odom")
+    p.add_argument("--plan-topic", default=plan_topic, help="global plan, nav_msgs/Path")
+    p.add_argument("--goal-topic", default=goal_topic, help="goal, geometry_msgs/PoseStamped")
+    p.add_argument("--cmd-topic", default="/cmd_vel")
+    p.add_argument("--tf-topic", default="/tf", help="where map -> odom is read when a plan comes in the map frame")
+    p.add_argument("--status-topic", default="/rlnav/goal_status",
+                   help="the planner's goal status (active, reached, failed) as std_msgs/String")
+    p.add_argument("--node-name", default="rlnav_bridge")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="bridge", metavar="ros1|ros2")
+    sub.required = True
+    r1 = sub.add_parser("ros1", help="rospy node (ROS 1 master, e.g. TurtleBot3 on Noetic)")
+    _common(r1, plan_topic="/move_base/NavfnROS/plan", goal_topic="/move_base_simple/goal")
+    r1.add_argument("--master-check", type=float, default=1.0,
+                    help="seconds between checks that the ROS master is the one registered with")
+    r2 = sub.add_parser("ros2", help="CDR over Zenoh (zenoh-bridge-ros2dds or rmw_zenoh), e.g. Nav2 on Jazzy")
+    _common(r2, plan_topic="/plan", goal_topic="/goal_pose")
+    r2.add_argument("--layout", choices=LAYOUTS, default=LAYOUTS[0], help="how ROS 2 topics map to Zenoh keys")
+    r2.add_argument("--namespace", default="", help="ROS namespace of the robot's topics (e.g. bot1)")
+    r2.add_argument("--domain", type=int, default=0, help="ROS_DOMAIN_ID (rmw_zenoh layout)")
+    r2.add_argument("--distro", choices=("jazzy", "humble"), default="jazzy",
+                    help="ROS 2 distribution whose message definitions (and RIHS01 hashes) to use")
+    r2.add_argument("--twist-stamped", action="store_true",
+                    help="send geometry_msgs/TwistStamped on cmd_vel (Nav2 on Jazzy can use it)")
+    r2.add_argument("--ros-connect", action="append", default=None, metavar="ENDPOINT",
+                    help="a separate Zenoh endpoint for the ROS side (e.g. the robot's rmw_zenohd); "
+                         "default: the same session as the rlnav keys")
+
+
+def run(args) -> int:
+    if args.bridge == "ros1":
+        from services.bridges.ros1 import launcher
+        return launcher.run(args)
+    from services.bridges.ros2 import node
+    return node.run(args)

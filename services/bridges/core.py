@@ -1,0 +1,323 @@
+"""What both hardware bridges share: ROS messages in, rlnav messages out, and back (no I/O here).
+
+A bridge stands where the simulator stands (DESIGN.md): it publishes ``rlnav/<robot>/{scan,odom,plan,goal}``
+from the robot's ROS topics and sends ``rlnav/<robot>/cmd_vel`` to the robot. The ROS messages come as
+attribute objects whose fields are the ROS ones: genpy classes from rospy (ROS 1) or rosbags
+dataclasses (ROS 2); the only difference that matters here is the stamp (``secs/nsecs`` against
+``sec/nanosec``). A message that cannot be mapped raises :class:`MappingError`; the bridge drops it
+and counts it, never passing a wrong-frame pose or a broken scan to the planner.
+
+Frames: everything is taken in odom's frame by default, no TF needed. A plan or goal in the map frame
+(amcl, Nav2) is moved into odom's frame with the latest ``map -> odom`` transform seen on ``/tf``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rlnav.geometry import wrap_angle
+from rlnav.messages import MAX_BEAMS, MAX_PATH_POSES, Goal, Odom, Path, Scan, Twist, unpack
+from rlnav.profile import RobotProfile, get_profile
+
+REPUBLISH_S = 1.0          # plan and goal: 1 Hz and on change (Zenoh does not latch), as the sim does
+CMD_TIMEOUT_S = 0.5        # no cmd_vel from the planner for this long: the bridge stops the robot itself
+STOP_REPEAT_S = 1.0        # ... and keeps sending zeros this long, then leaves /cmd_vel to others (teleop)
+
+
+class MappingError(ValueError):
+    """A ROS message that cannot be mapped (wrong frame, NaN ranges, empty path, malformed)."""
+
+
+@dataclass
+class BridgeConfig:
+    """Frames and checks; each is a command-line option of ``rlnav bridge``."""
+    odom_frame: str = "odom"
+    map_frame: str = "map"
+    scan_frames: tuple[str, ...] = ()        # accepted LaserScan frames; empty: any (the scan is the robot's)
+    max_nan_fraction: float = 0.25           # a scan with more NaN beams than this is a faulty sensor: dropped
+    profile: RobotProfile = field(default_factory=lambda: get_profile("turtlebot3_burger"))
+
+
+def norm_frame(f: str) -> str:
+    """tf1 wrote frames as ``/odom``; tf2 as ``odom``: compare them without the leading slash."""
+    return str(f).lstrip("/")
+
+
+def stamp_of(header) -> float:
+    """Seconds from a ROS 1 (``secs``/``nsecs``) or ROS 2 (``sec``/``nanosec``) header stamp."""
+    st = header.stamp
+    if hasattr(st, "nanosec"):
+        sec, nsec = st.sec, st.nanosec
+    else:
+        sec, nsec = st.secs, st.nsecs
+    t = float(sec) + float(nsec) * 1e-9
+    if not math.isfinite(t):
+        raise MappingError("header stamp is not finite")
+    return t
+
+
+def _finite(*vals) -> None:
+    if not all(math.isfinite(float(v)) for v in vals):
+        raise MappingError("non-finite pose or velocity")
+
+
+def quat_yaw(q) -> float:
+    _finite(q.x, q.y, q.z, q.w)
+    n = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w
+    if n < 1e-12:
+        raise MappingError("zero quaternion")
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+@dataclass
+class Transform2D:
+    """``parent -> child`` in the plane: a point p in child's frame is R(yaw) p + (x, y) in parent's."""
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+
+    def inverse(self) -> "Transform2D":
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Transform2D(-(c * self.x + s * self.y), s * self.x - c * self.y, -self.yaw)
+
+    def apply(self, pts: np.ndarray) -> np.ndarray:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        p = np.asarray(pts, dtype=float).reshape(-1, 2)
+        return np.column_stack([c * p[:, 0] - s * p[:, 1] + self.x, s * p[:, 0] + c * p[:, 1] + self.y])
+
+
+class Mapper:
+    """ROS messages -> rlnav dataclasses, with the checks of the issue's "bad input" section."""
+
+    def __init__(self, cfg: BridgeConfig):
+        self.cfg = cfg
+        self.map_to_odom: Transform2D | None = None   # latest map -> odom from /tf
+        self.map_to_odom_stamp = -math.inf
+
+    # ------------------------------------------------------------ frames
+
+    def to_odom(self, frame: str, pts: np.ndarray) -> np.ndarray:
+        f = norm_frame(frame)
+        if f == norm_frame(self.cfg.odom_frame):
+            return np.asarray(pts, dtype=float).reshape(-1, 2)
+        if f == norm_frame(self.cfg.map_frame):
+            if self.map_to_odom is None:
+                raise MappingError(f"frame {frame!r} needs {self.cfg.map_frame} -> {self.cfg.odom_frame} "
+                                   "on /tf, none seen yet")
+            return self.map_to_odom.inverse().apply(pts)
+        raise MappingError(f"frame {frame!r} is neither {self.cfg.odom_frame!r} nor {self.cfg.map_frame!r}")
+
+    def yaw_to_odom(self, frame: str, yaw: float) -> float:
+        if norm_frame(frame) == norm_frame(self.cfg.map_frame) and self.map_to_odom is not None:
+            return wrap_angle(yaw - self.map_to_odom.yaw)
+        return yaw
+
+    def tf(self, msg) -> bool:
+        """Take ``map -> odom`` from a tf2_msgs/TFMessage; True when it held one."""
+        found = False
+        for t in msg.transforms:
+            if (norm_frame(t.header.frame_id) == norm_frame(self.cfg.map_frame)
+                    and norm_frame(t.child_frame_id) == norm_frame(self.cfg.odom_frame)):
+                tr = t.transform
+                _finite(tr.translation.x, tr.translation.y)
+                self.map_to_odom = Transform2D(float(tr.translation.x), float(tr.translation.y),
+                                               quat_yaw(tr.rotation))
+                self.map_to_odom_stamp = stamp_of(t.header)
+                found = True
+        return found
+
+    # ------------------------------------------------------------ messages
+
+    def scan(self, msg) -> Scan:
+        """sensor_msgs/LaserScan. REP-117: +inf no return, -inf too close, NaN an erroneous reading.
+
+        Readings under range_min are what many drivers (the Burger's LDS-01 among them) send for no
+        return: they become +inf, as costmaps treat them. NaN beams become +inf too while they are few;
+        a scan with more than ``max_nan_fraction`` of them is dropped (a faulty sensor must not look
+        like free space)."""
+        frames = self.cfg.scan_frames
+        if frames and norm_frame(msg.header.frame_id) not in {norm_frame(f) for f in frames}:
+            raise MappingError(f"scan frame {msg.header.frame_id!r} is not one of {list(frames)}")
+        r = np.asarray(msg.ranges, dtype=np.float32)
+        if r.size == 0:
+            raise MappingError("scan has no ranges")
+        if r.size > MAX_BEAMS:
+            raise MappingError(f"scan of {r.size} beams exceeds {MAX_BEAMS}")
+        inc, rmin, rmax = float(msg.angle_increment), float(msg.range_min), float(msg.range_max)
+        _finite(msg.angle_min, inc, rmin, rmax)
+        if inc == 0.0 or not (0.0 <= rmin < rmax):
+            raise MappingError("scan geometry is invalid (angle_increment 0 or range_min >= range_max)")
+        nan = np.isnan(r)
+        if nan.mean() > self.cfg.max_nan_fraction:
+            raise MappingError(f"scan has {int(nan.sum())} NaN ranges of {r.size}")
+        r = np.where(np.isneginf(r), rmin, r)
+        r = np.where(nan | (r < rmin), np.inf, r).astype(np.float32)
+        return Scan(stamp=stamp_of(msg.header), angle_min=float(msg.angle_min), angle_increment=inc,
+                    range_min=rmin, range_max=rmax, ranges=r, frame_id=norm_frame(msg.header.frame_id))
+
+    def odom(self, msg) -> Odom:
+        """nav_msgs/Odometry in the odom frame (its twist is in the child frame: v forward, w yaw rate)."""
+        if norm_frame(msg.header.frame_id) != norm_frame(self.cfg.odom_frame):
+            raise MappingError(f"odometry frame {msg.header.frame_id!r} is not {self.cfg.odom_frame!r}")
+        p = msg.pose.pose.position
+        tw = msg.twist.twist
+        _finite(p.x, p.y, tw.linear.x, tw.angular.z)
+        return Odom(stamp=stamp_of(msg.header), x=float(p.x), y=float(p.y), yaw=quat_yaw(msg.pose.pose.orientation),
+                    v=float(tw.linear.x), w=float(tw.angular.z), frame_id=norm_frame(self.cfg.odom_frame),
+                    child_frame_id=norm_frame(msg.child_frame_id) or "base_footprint")
+
+    def path(self, msg) -> tuple[str, np.ndarray, float]:
+        """nav_msgs/Path -> (frame, points in that frame, stamp); moved to odom at each publication."""
+        if len(msg.poses) == 0:
+            raise MappingError("path is empty")
+        if len(msg.poses) > MAX_PATH_POSES:
+            raise MappingError(f"path of {len(msg.poses)} poses exceeds {MAX_PATH_POSES}")
+        pts = np.array([(ps.pose.position.x, ps.pose.position.y) for ps in msg.poses], dtype=float)
+        if not np.isfinite(pts).all():
+            raise MappingError("path has non-finite points")
+        frame = msg.header.frame_id or (msg.poses[0].header.frame_id if msg.poses else "")
+        self.to_odom(frame, pts[:1])          # refuse now a frame we can never map
+        return frame, pts, stamp_of(msg.header)
+
+    def goal(self, msg) -> tuple[str, float, float, float, float]:
+        """geometry_msgs/PoseStamped -> (frame, x, y, yaw, stamp) in its own frame."""
+        p = msg.pose.position
+        _finite(p.x, p.y)
+        yaw = quat_yaw(msg.pose.orientation)
+        self.to_odom(msg.header.frame_id, np.array([[p.x, p.y]]))
+        return msg.header.frame_id, float(p.x), float(p.y), yaw, stamp_of(msg.header)
+
+
+class BridgeCore:
+    """The bridge's state between the two sides: latest plan and goal (republished at 1 Hz, moved into
+    odom's frame each time so a new ``map -> odom`` applies), the planner's commands with a watchdog,
+    the goal's status, and the counters of dropped messages by topic."""
+
+    def __init__(self, cfg: BridgeConfig):
+        self.cfg = cfg
+        self.mapper = Mapper(cfg)
+        self.plan: tuple[str, np.ndarray, float] | None = None
+        self.goal: tuple[str, float, float, float, float] | None = None
+        self.last_plan_goal_pub = -math.inf
+        self.last_cmd_at = -math.inf
+        self.stopped_at = -math.inf
+        self.dropped: dict[str, int] = {}
+        self.forwarded: dict[str, int] = {}
+        self.tracker = GoalTracker()
+        self._plan_end: np.ndarray | None = None
+
+    def drop(self, topic: str) -> int:
+        self.dropped[topic] = self.dropped.get(topic, 0) + 1
+        return self.dropped[topic]
+
+    def count(self, topic: str) -> None:
+        self.forwarded[topic] = self.forwarded.get(topic, 0) + 1
+
+    # ------------------------------------------------------------ robot -> planner
+
+    def plan_goal_in_odom(self) -> tuple[Path | None, Goal | None]:
+        """The latest plan and goal in odom's frame, or None where there is none (or no transform)."""
+        path = goal = None
+        if self.plan is not None:
+            frame, pts, st = self.plan
+            try:
+                path = Path(stamp=st, points=self.mapper.to_odom(frame, pts), frame_id=norm_frame(self.cfg.odom_frame))
+            except MappingError:
+                path = None
+        if self.goal is not None:
+            frame, x, y, yaw, st = self.goal
+            try:
+                (gx, gy), = self.mapper.to_odom(frame, np.array([[x, y]]))
+                goal = Goal(stamp=st, x=float(gx), y=float(gy), yaw=self.mapper.yaw_to_odom(frame, yaw),
+                            frame_id=norm_frame(self.cfg.odom_frame))
+            except MappingError:
+                goal = None
+        elif path is not None:  # move_base publishes a plan; its last pose is where it goes
+            gx, gy = path.points[-1]
+            goal = Goal(stamp=path.stamp, x=float(gx), y=float(gy), frame_id=path.frame_id)
+        return path, goal
+
+    def set_plan(self, msg, now: float) -> str | None:
+        """A new plan (move_base republishes it as it replans). Without a goal topic its last pose is
+        the goal, and a last pose that moved makes a new goal. Returns a goal-status change."""
+        self.plan = self.mapper.path(msg)
+        self.last_plan_goal_pub = -math.inf
+        end = self.plan[1][-1]
+        if self.goal is None and (self._plan_end is None or np.hypot(*(end - self._plan_end)) > 0.2):
+            self._plan_end = end
+            return self.tracker.new_goal(now)
+        return None
+
+    def set_goal(self, msg, now: float) -> str | None:
+        self.goal = self.mapper.goal(msg)
+        self.last_plan_goal_pub = -math.inf
+        return self.tracker.new_goal(now)
+
+    def republish_due(self, now: float) -> bool:
+        if now - self.last_plan_goal_pub >= REPUBLISH_S and (self.plan is not None or self.goal is not None):
+            self.last_plan_goal_pub = now
+            return True
+        return False
+
+    # ------------------------------------------------------------ planner -> robot
+
+    def command(self, t: Twist, now: float) -> tuple[float, float]:
+        """The velocity to send to the robot: finite, within the robot profile's box."""
+        self.last_cmd_at = now
+        if not (math.isfinite(t.v) and math.isfinite(t.w)):
+            return 0.0, 0.0
+        return self.cfg.profile.clamp(t.v, t.w)
+
+    def watchdog(self, now: float) -> bool:
+        """True when the bridge must send a zero command: the planner went silent (died, lost link)."""
+        silent = now - self.last_cmd_at
+        return CMD_TIMEOUT_S <= silent <= CMD_TIMEOUT_S + STOP_REPEAT_S and self.last_cmd_at > -math.inf
+
+
+def decode_status(payload: bytes) -> str:
+    """The ``status`` word of ``rlnav/<robot>/goal_status`` or ``rlnav/<robot>/planner/state`` (msgpack maps)."""
+    status = unpack(payload).get("status")
+    if not isinstance(status, str) or not status:
+        raise MappingError("no 'status' string")
+    return status
+
+
+class GoalTracker:
+    """The goal's status for the robot's side: ``active`` from a new goal until the planner says it has
+    arrived (``reached``), gives up (``failed``: a plugin error, or a ``failed`` on goal_status), or the
+    goal has been active longer than ``timeout_s`` (``failed``). Returns each change once."""
+
+    FAILED = ("failed", "plugin_error", "aborted")
+
+    def __init__(self, timeout_s: float = 300.0):
+        self.timeout_s = timeout_s
+        self.state: str | None = None
+        self.since = -math.inf
+
+    def _set(self, state: str) -> str | None:
+        if state == self.state:
+            return None
+        self.state = state
+        return state
+
+    def new_goal(self, now: float) -> str | None:
+        self.since = now
+        self.state = None
+        return self._set("active")
+
+    def planner(self, status: str, now: float) -> str | None:
+        if self.state != "active":
+            return None
+        if status in ("arrived", "reached"):
+            return self._set("reached")
+        if status in self.FAILED:
+            return self._set("failed")
+        return None
+
+    def tick(self, now: float) -> str | None:
+        if self.state == "active" and now - self.since > self.timeout_s:
+            return self._set("failed")
+        return None

@@ -1,0 +1,225 @@
+"""The ROS 1 bridge node (rospy): robot topics <-> ``rlnav/<robot>/...`` keys (docs/bridges.md).
+
+ROS -> rlnav: ``/scan`` (sensor_msgs/LaserScan), ``/odom`` (nav_msgs/Odometry), the global plan
+(nav_msgs/Path) and ``/move_base_simple/goal`` (geometry_msgs/PoseStamped); ``/tf`` for ``map -> odom``.
+rlnav -> ROS: ``cmd_vel`` (geometry_msgs/Twist) and the planner's goal status (std_msgs/String).
+
+Faults: an unmappable message is dropped and counted (``rlnav/<robot>/bridge/status``); a Zenoh router
+that is not there yet or restarts is waited for (client mode reconnects by itself); a ROS master that
+restarts has forgotten this node, so the node re-executes itself to register anew with the new one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import threading
+import time
+
+import rosgraph
+import rospy
+from geometry_msgs.msg import PoseStamped, Twist as RosTwist, Vector3
+from nav_msgs.msg import Odometry, Path as RosPath
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+
+from rlnav import messages as msg
+from rlnav.bus import Bus, RobotKeys, connect_endpoints
+from rlnav.profile import get_profile
+from rlnav.runtime import stop_on_signals
+from services.bridges import core
+from services.bridges.ros1.launcher import ARGS_ENV
+
+PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
+RESTART_EXIT = 75         # never returned: the node re-executes itself instead
+
+
+def open_bus(args, stop: threading.Event, log=print) -> Bus | None:
+    """Open the Zenoh session, waiting for the router while it is not up."""
+    delay = 0.5
+    while not stop.is_set():
+        try:
+            return Bus(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode)
+        except Exception as e:  # zenoh.ZError: no router yet
+            log(f"[rlnav] bridge ros1: Zenoh not reachable ({e}); retrying in {delay:.1f}s")
+            stop.wait(delay)
+            delay = min(delay * 2, 5.0)
+    return None
+
+
+class MasterWatch:
+    """Notices a restarted ROS master: its pid or ``/run_id`` differs from the one we registered with."""
+
+    def __init__(self, caller_id: str):
+        self.master = rosgraph.Master(caller_id)
+        self.identity = self.read()
+        self.lost = self.identity is None
+
+    def read(self):
+        try:
+            return self.master.getPid(), self.master.getParam("/run_id")
+        except Exception:
+            return None
+
+    def restarted(self) -> bool:
+        now = self.read()
+        if now is None:
+            if not self.lost:
+                rospy.logwarn("rlnav bridge: ROS master lost; waiting for it")
+            self.lost = True
+            return False
+        if self.identity is None:
+            self.identity = now
+        return now != self.identity
+
+
+class Ros1Bridge:
+    def __init__(self, args, bus: Bus):
+        self.args, self.bus, self.keys = args, bus, RobotKeys(args.robot)
+        cfg = core.BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame,
+                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction,
+                                profile=get_profile(args.profile))
+        self.core = core.BridgeCore(cfg)
+        self.lock = threading.Lock()          # rospy runs each subscription on its own thread
+        self.cmd_pub = rospy.Publisher(args.cmd_topic, RosTwist, queue_size=1)
+        self.status_pub = rospy.Publisher(args.status_topic, String, queue_size=4, latch=True)
+        self.subs = [
+            rospy.Subscriber(args.scan_topic, LaserScan, self._guard("scan", self.on_scan), queue_size=1),
+            rospy.Subscriber(args.odom_topic, Odometry, self._guard("odom", self.on_odom), queue_size=1),
+            rospy.Subscriber(args.plan_topic, RosPath, self._guard("plan", self.on_plan), queue_size=1),
+            rospy.Subscriber(args.goal_topic, PoseStamped, self._guard("goal", self.on_goal), queue_size=1),
+            rospy.Subscriber(args.tf_topic, TFMessage, self._guard("tf", self.core.mapper.tf), queue_size=16),
+        ]
+        bus.on(self.keys.cmd_vel, msg.decode_twist, self.on_cmd, maxsize=4)
+        # The goal's status from the planner: its own goal_status if it sends one, else its state.
+        bus.on(self.keys.goal_status, core.decode_status, self.on_planner_status, maxsize=8)
+        bus.on(self.keys.planner_state, core.decode_status, self.on_planner_status, maxsize=8)
+
+    def _guard(self, topic: str, fn):
+        def cb(m):
+            with self.lock:
+                try:
+                    fn(m)
+                    self.core.count(topic)
+                except (core.MappingError, AttributeError, TypeError, ValueError) as e:
+                    n = self.core.drop(topic)
+                    if n & (n - 1) == 0:  # 1st, 2nd, 4th... so a flood cannot flood the log
+                        rospy.logwarn(f"rlnav bridge: dropped {topic} message #{n}: {e}")
+        return cb
+
+    # ------------------------------------------------------------ ROS -> rlnav
+
+    def on_scan(self, m) -> None:
+        self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))
+
+    def on_odom(self, m) -> None:
+        self.bus.put(self.keys.odom, msg.encode_odom(self.core.mapper.odom(m)))
+
+    def on_plan(self, m) -> None:
+        self.publish_status(self.core.set_plan(m, time.monotonic()))
+        self.publish_plan_goal()
+
+    def on_goal(self, m) -> None:
+        self.publish_status(self.core.set_goal(m, time.monotonic()))
+        self.publish_plan_goal()
+
+    def publish_plan_goal(self) -> None:
+        path, goal = self.core.plan_goal_in_odom()
+        self.core.last_plan_goal_pub = time.monotonic()
+        if path is not None:
+            self.bus.put(self.keys.plan, msg.encode_path(path))
+        if goal is not None:
+            self.bus.put(self.keys.goal, msg.encode_goal(goal))
+
+    # ------------------------------------------------------------ rlnav -> ROS
+
+    def send(self, v: float, w: float) -> None:
+        self.cmd_pub.publish(RosTwist(linear=Vector3(v, 0.0, 0.0), angular=Vector3(0.0, 0.0, w)))
+
+    def on_cmd(self, key, t: msg.Twist) -> None:
+        with self.lock:
+            v, w = self.core.command(t, time.monotonic())
+        self.send(v, w)
+
+    def publish_status(self, change: str | None) -> None:
+        if change is not None:
+            self.status_pub.publish(String(data=change))
+
+    def on_planner_status(self, key, status: str) -> None:
+        with self.lock:
+            change = self.core.tracker.planner(status, time.monotonic())
+        self.publish_status(change)
+
+    # ------------------------------------------------------------ loop
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        with self.lock:
+            due = self.core.republish_due(now)
+            stop_robot = self.core.watchdog(now)
+            change = self.core.tracker.tick(now)
+        self.publish_status(change)
+        if due:
+            with self.lock:
+                self.publish_plan_goal()
+        if stop_robot:
+            self.send(0.0, 0.0)
+
+    def status(self) -> dict:
+        with self.lock:
+            return {"bridge": "ros1", "goal_status": self.core.tracker.state, "dropped": dict(self.core.dropped), "forwarded": dict(self.core.forwarded),
+                    "bus_dropped": dict(self.bus.dropped), "master": rosgraph.get_master_uri()}
+
+
+def run(args) -> int:
+    stop = stop_on_signals()
+    # Our own signal handlers: rospy's would end the process without a last zero command.
+    rospy.init_node(args.node_name, anonymous=False, disable_signals=True)
+    bus = open_bus(args, stop, log=rospy.loginfo)
+    if bus is None:
+        return 0
+    bridge = Ros1Bridge(args, bus)
+    watch = MasterWatch(rospy.get_name())
+    rospy.loginfo(f"rlnav bridge ros1: robot={args.robot} master={rosgraph.get_master_uri()} "
+                  f"scan={args.scan_topic} odom={args.odom_topic} plan={args.plan_topic} goal={args.goal_topic} "
+                  f"cmd={args.cmd_topic} profile={args.profile}")
+    print(f"[rlnav] bridge ros1 up: robot={args.robot}", flush=True)
+    next_check = next_status = time.monotonic()
+    restart = False
+    try:
+        while not stop.is_set():
+            stop.wait(PERIOD_S)
+            bridge.tick()
+            now = time.monotonic()
+            if now >= next_status:
+                bus.put(f"rlnav/{args.robot}/bridge/status", msg.pack(bridge.status()))
+                next_status = now + 1.0
+            if now >= next_check:
+                next_check = now + args.master_check
+                if watch.restarted():
+                    restart = True
+                    break
+    finally:
+        bridge.send(0.0, 0.0)       # existing ROS connections outlive the master: stop the robot
+        bus.close()
+    if restart:
+        print("[rlnav] bridge ros1: ROS master restarted; registering anew", flush=True)
+        rospy.signal_shutdown("master restarted")
+        os.execv(sys.executable, [sys.executable, "-m", "services.bridges.ros1.node"])
+    rospy.signal_shutdown("stopped")
+    return 0
+
+
+def main() -> int:
+    raw = os.environ.get(ARGS_ENV)
+    if raw is None:
+        print(f"run this node as `rlnav bridge ros1 ...` (it passes the options in ${ARGS_ENV})", file=sys.stderr)
+        return 2
+    return run(argparse.Namespace(**json.loads(raw)))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
