@@ -1,0 +1,228 @@
+"""The ROS 2 bridge (``rlnav bridge ros2``): a ROS 2 robot's topics, CDR over Zenoh, <-> rlnav keys.
+
+The robot reaches the Zenoh network through ``zenoh-bridge-ros2dds`` (DDS robots) or runs ``rmw_zenoh``
+itself; this process needs no ROS 2 installation. ROS -> rlnav: ``/scan``, ``/odom``, ``/plan``,
+``/goal_pose`` (Nav2's names) and ``/tf`` for ``map -> odom``; rlnav -> ROS: ``/cmd_vel`` (Twist, or
+TwistStamped) and the goal's status on ``/rlnav/goal_status`` (std_msgs/String). Unmappable samples are
+dropped and counted (``rlnav/<robot>/bridge/status``); Zenoh client sessions reconnect by themselves.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import zenoh
+
+from rlnav import messages as msg
+from rlnav.bus import Bus, RobotKeys, connect_endpoints
+from rlnav.profile import get_profile
+from rlnav.runtime import stop_on_signals
+from services.bridges import core
+from services.bridges.ros2 import wire
+
+PERIOD_S = 0.1
+
+
+def open_bus(connect, listen, mode, stop: threading.Event, what: str) -> Bus | None:
+    """Open a Zenoh session, waiting for the router while it is not up."""
+    delay = 0.5
+    while not stop.is_set():
+        try:
+            return Bus(connect=connect, listen=listen, mode=mode)
+        except Exception as e:  # zenoh.ZError: nothing to connect to yet
+            print(f"[rlnav] bridge ros2: {what} Zenoh not reachable ({e}); retrying in {delay:.1f}s", flush=True)
+            stop.wait(delay)
+            delay = min(delay * 2, 5.0)
+    return None
+
+
+class Ros2Bridge:
+    """Both sides on Zenoh: ``bus`` carries the rlnav keys, ``ros`` the ROS 2 ones (often the same)."""
+
+    def __init__(self, args, bus: Bus, ros: Bus):
+        self.args, self.bus, self.ros, self.keys = args, bus, ros, RobotKeys(args.robot)
+        cfg = core.BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame,
+                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction,
+                                profile=get_profile(args.profile))
+        self.core = core.BridgeCore(cfg)
+        self.lock = threading.Lock()
+        self.codec = wire.Codec(args.distro)
+        self.layout = wire.Layout(args.layout, self.codec, args.domain, args.namespace, args.node_name,
+                                  zid=str(ros.session.info.zid()))
+        self.cmd_type = wire.TWIST_STAMPED if args.twist_stamped else wire.TWIST
+        self.cmd_ep = self.layout.endpoint(args.cmd_topic, self.cmd_type, "MP")
+        self.status_ep = self.layout.endpoint(args.status_topic, wire.STRING, "MP")
+        inputs = [(args.scan_topic, wire.SCAN, "scan", self.on_scan),
+                  (args.odom_topic, wire.ODOM, "odom", self.on_odom),
+                  (args.plan_topic, wire.PATH, "plan", self.on_plan),
+                  (args.goal_topic, wire.POSE, "goal", self.on_goal),
+                  (args.tf_topic, wire.TF, "tf", self.core.mapper.tf)]
+        self.tokens = []
+        self.pubs: dict[str, zenoh.Publisher] = {}
+        if self.layout.rmw:
+            self.tokens.append(ros.session.liveliness().declare_token(self.layout.node_token()))
+            for ep in (self.cmd_ep, self.status_ep):
+                self.tokens.append(ros.session.liveliness().declare_token(self.layout.endpoint_token(ep)))
+        self.input_keys = {}
+        for topic, typename, name, fn in inputs:
+            ep = self.layout.endpoint(topic, typename, "MS")
+            if self.layout.rmw:
+                self.tokens.append(ros.session.liveliness().declare_token(self.layout.endpoint_token(ep)))
+            key = self.layout.subscribe_key(ep)
+            self.input_keys[name] = key
+            ros.on(key, self._decoder(typename, name), self._guard(name, fn), maxsize=16 if name == "tf" else 2)
+        bus.on(self.keys.cmd_vel, msg.decode_twist, self.on_cmd, maxsize=4)
+        bus.on(self.keys.goal_status, core.decode_status, self.on_planner_status, maxsize=8)
+        bus.on(self.keys.planner_state, core.decode_status, self.on_planner_status, maxsize=8)
+
+    def _decoder(self, typename: str, topic: str):
+        def decode(data: bytes):
+            try:
+                return self.codec.deserialize(data, typename)
+            except wire.WireError:
+                with self.lock:
+                    self.core.drop(topic)
+                raise  # the bus logs and counts it by key too
+        return decode
+
+    def _guard(self, topic: str, fn):
+        def handle(key, m):
+            with self.lock:
+                try:
+                    fn(m)
+                    self.core.count(topic)
+                except (core.MappingError, AttributeError, TypeError, ValueError) as e:
+                    n = self.core.drop(topic)
+                    if n & (n - 1) == 0:  # 1st, 2nd, 4th... so a flood cannot flood the log
+                        print(f"[rlnav] bridge ros2: dropped {topic} message #{n}: {e}", flush=True)
+        return handle
+
+    # ------------------------------------------------------------ ROS -> rlnav
+
+    def on_scan(self, m) -> None:
+        self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))
+
+    def on_odom(self, m) -> None:
+        self.bus.put(self.keys.odom, msg.encode_odom(self.core.mapper.odom(m)))
+
+    def on_plan(self, m) -> None:
+        self.publish_status(self.core.set_plan(m, time.monotonic()))
+        self.publish_plan_goal()
+
+    def on_goal(self, m) -> None:
+        self.publish_status(self.core.set_goal(m, time.monotonic()))
+        self.publish_plan_goal()
+
+    def publish_plan_goal(self) -> None:
+        path, goal = self.core.plan_goal_in_odom()
+        self.core.last_plan_goal_pub = time.monotonic()
+        if path is not None:
+            self.bus.put(self.keys.plan, msg.encode_path(path))
+        if goal is not None:
+            self.bus.put(self.keys.goal, msg.encode_goal(goal))
+
+    # ------------------------------------------------------------ rlnav -> ROS
+
+    def put_ros(self, ep: wire.Endpoint, ros_msg) -> None:
+        now_ns = time.time_ns()
+        payload = self.codec.serialize(ros_msg, ep.typename)
+        att = self.layout.attachment(ep, now_ns)
+        key = self.layout.key(ep)
+        pub = self.pubs.get(key)
+        if pub is None:  # our own publishers: the shared Bus.put has no attachment
+            pub = self.pubs[key] = self.ros.session.declare_publisher(
+                key, express=True, congestion_control=zenoh.CongestionControl.DROP)
+        pub.put(payload, attachment=att)
+
+    def twist_msg(self, v: float, w: float):
+        T = self.codec.types
+        V3 = T["geometry_msgs/msg/Vector3"]
+        twist = T[wire.TWIST](linear=V3(x=float(v), y=0.0, z=0.0), angular=V3(x=0.0, y=0.0, z=float(w)))
+        if self.cmd_type == wire.TWIST:
+            return twist
+        now = time.time_ns()
+        stamp = T["builtin_interfaces/msg/Time"](sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
+        return T[wire.TWIST_STAMPED](header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="base_link"), twist=twist)
+
+    def send(self, v: float, w: float) -> None:
+        self.put_ros(self.cmd_ep, self.twist_msg(v, w))
+
+    def on_cmd(self, key, t: msg.Twist) -> None:
+        with self.lock:
+            v, w = self.core.command(t, time.monotonic())
+        self.send(v, w)
+
+    def publish_status(self, change: str | None) -> None:
+        if change is not None:
+            self.put_ros(self.status_ep, self.codec.types[wire.STRING](data=change))
+
+    def on_planner_status(self, key, status: str) -> None:
+        with self.lock:
+            change = self.core.tracker.planner(status, time.monotonic())
+        self.publish_status(change)
+
+    # ------------------------------------------------------------ loop
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        with self.lock:
+            due = self.core.republish_due(now)
+            stop_robot = self.core.watchdog(now)
+            change = self.core.tracker.tick(now)
+            if due:
+                self.publish_plan_goal()
+        self.publish_status(change)
+        if stop_robot:
+            self.send(0.0, 0.0)
+
+    def status(self) -> dict:
+        with self.lock:
+            return {"bridge": "ros2", "layout": self.layout.name, "goal_status": self.core.tracker.state,
+                    "dropped": dict(self.core.dropped), "forwarded": dict(self.core.forwarded),
+                    "bus_dropped": dict(self.bus.dropped), "inputs": self.input_keys,
+                    "cmd_key": self.layout.key(self.cmd_ep)}
+
+    def close(self) -> None:
+        for t in self.tokens:
+            try:
+                t.undeclare()
+            except Exception:
+                pass
+
+
+def run(args) -> int:
+    try:
+        wire.Layout(args.layout, wire.Codec(args.distro))
+    except (ValueError, KeyError) as e:
+        print(f"rlnav bridge ros2: {e}", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    bus = open_bus(connect_endpoints(args.connect), args.listen, args.mode, stop, "rlnav")
+    if bus is None:
+        return 0
+    ros = bus
+    if args.ros_connect:
+        ros = open_bus(args.ros_connect, [], "client", stop, "ROS 2")
+        if ros is None:
+            bus.close()
+            return 0
+    bridge = Ros2Bridge(args, bus, ros)
+    print(f"[rlnav] bridge ros2 up: robot={args.robot} layout={args.layout} namespace={args.namespace or '-'} "
+          f"cmd={bridge.layout.key(bridge.cmd_ep)} ({bridge.cmd_type})", flush=True)
+    next_status = time.monotonic()
+    try:
+        while not stop.is_set():
+            stop.wait(PERIOD_S)
+            bridge.tick()
+            if time.monotonic() >= next_status:
+                bus.put(f"rlnav/{args.robot}/bridge/status", msg.pack(bridge.status()))
+                next_status = time.monotonic() + 1.0
+    finally:
+        bridge.send(0.0, 0.0)
+        bridge.close()
+        if ros is not bus:
+            ros.close()
+        bus.close()
+    return 0
