@@ -1,0 +1,81 @@
+"""The web page in Debian's headless Chromium (driven by Playwright, never a downloaded browser), while a
+real-time `rlnav sim` is driven over Zenoh and real training episodes are published: the robot moves in
+the live view, the reward curve grows, a screenshot is saved (to docs/dashboard.png as well when
+RLNAV_SAVE_SCREENSHOT=1)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+from dashboard_support import Follower, TrainingFeed, browser_path, start_dashboard
+
+pytestmark = pytest.mark.browser
+
+LAUNCH_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _playwright():
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install -e .[test])")
+    if browser_path() is None:
+        pytest.skip("Debian's chromium is not installed (.ci/system-packages.txt)")
+    return sync_playwright
+
+
+def test_page_shows_the_robot_moving_and_the_reward_curve_growing(router, procs, tmp_path):
+    sync_playwright = _playwright()
+    base, _, _ = start_dashboard(procs, router, tmp_path / "dash")
+    procs.start("sim", "--scenario", "scn1b", "--connect", router, "--beams", "180")
+    with Follower(router), TrainingFeed(router, episodes=60, period_s=0.25) as feed, sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=browser_path(), headless=True, args=LAUNCH_FLAGS)
+        try:
+            page = browser.new_page(viewport={"width": 1500, "height": 1100})
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(base + "/")
+            # live view: the robot's pose as the page has it, twice, some seconds apart
+            page.wait_for_function("window.rlnav.robots.length > 0 && window.rlnav.robots[0].pose", timeout=30000)
+            x0 = page.evaluate("window.rlnav.robots.find(r => r.name === 'robot0').pose[0]")
+            episodes0 = int(page.locator("[data-testid=kpi-episodes]").inner_text() or 0)
+            # past the box at x = 0: it has driven around it (the trail shows the detour)
+            page.wait_for_function("window.rlnav.robots.find(r => r.name === 'robot0').pose[0] > 1.0", timeout=60000)
+            hud = page.locator("[data-testid=hud-pose]").inner_text()
+            assert hud != "–"
+            # reward curve: more episodes on it than at first, and the moving average drawn
+            page.wait_for_function(f"window.rlnav.curve && window.rlnav.curve.episode.length >= {episodes0} + 8",
+                                   timeout=60000)
+            n_curve = page.evaluate("window.rlnav.curve.episode.length")
+            assert page.evaluate("window.rlnav.curve.moving_average.filter(v => v !== null).length") == n_curve
+            trail = page.evaluate("window.rlnav.robots.find(r => r.name === 'robot0').trail.length")
+            scan = page.evaluate("(window.rlnav.robots.find(r => r.name === 'robot0').scan || []).length")
+            assert trail > 5 and scan > 0
+            # the canvases have been drawn on (not blank)
+            for sel in ("#live-canvas", "#curve-canvas", "#episode-canvas"):
+                inked = page.evaluate(f"""(() => {{ const c = document.querySelector('{sel}');
+                    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+                    let n = 0; for (let i = 0; i < d.length; i += 4) if (d[i] + d[i+1] + d[i+2] > 150) n++;
+                    return n; }})()""")
+                assert inked > 200, (sel, inked)
+            rows = page.locator("#episodes-table tbody tr").count()
+            assert rows > 0
+            assert page.locator("#eval-table tbody tr").count() == 6
+            time.sleep(1.0)
+            shot = tmp_path / "dashboard.png"
+            page.screenshot(path=str(shot), full_page=True)
+            assert shot.stat().st_size > 20_000
+            if os.environ.get("RLNAV_SAVE_SCREENSHOT") == "1":
+                shutil.copy(shot, REPO / "docs" / "dashboard.png")
+            assert not errors, errors
+            print(f"robot x {x0:.2f} -> moved; curve {episodes0} -> {n_curve} episodes; feed sent {feed.sent}; "
+                  f"screenshot {shot}")
+        finally:
+            browser.close()
