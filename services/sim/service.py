@@ -129,6 +129,10 @@ class SimNode:
                 self.bus.count_drop(key, e)
                 continue
             w = self.world
+            (x0, y0), (x1, y1) = w.scenario.bounds
+            if not (x0 <= g.x <= x1 and y0 <= g.y <= y1):  # far goals made the planner's grid explode
+                self.bus.count_drop(key, msg.DecodeError(f"goal ({g.x:g}, {g.y:g}) is outside the world's bounds"))
+                continue
             setup = RunSetup(seed=w.seed, start=(w.x, w.y, w.yaw), goals=[(g.x, g.y)],
                              obstacles=w.setup.obstacles)
             t0 = w.t
