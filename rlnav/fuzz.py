@@ -44,6 +44,15 @@ def valid_templates() -> dict[str, bytes]:
         "cmd_vel": msg.encode_twist(msg.Twist(0.2, 0.1)),
         "episode": msg.encode_episode(msg.Episode("outcome", "robot0", 3, 7, "scn1b", 1.0, "reached", 12.5)),
         "estop": msg.pack({"stop": True}),
+        # the trainer's and the evaluator's records, as the dashboard stores them
+        "episodes": msg.pack({"run_id": "run1", "episode": 4, "robot": "worker0", "scenario": "scn1b", "seed": 9,
+                              "reward": 1.5, "length": 120, "outcome": "reached", "epsilon": 0.3, "loss": 0.02,
+                              "time_s": 12.0, "stamp": 1.0, "trajectory": [[0.0, 0.0, 0.0, 0.0]], "rewards": [0.1]}),
+        "status": msg.pack({"run_id": "run1", "agent": "dqn", "state": "running", "episodes": 4, "updates": 100,
+                            "transitions": 480, "dropped": 0, "stamp": 1.0}),
+        "results": msg.pack({"eval_id": "e1", "scenario": "scn1b", "planner": "dwa", "runs": [
+            {"seed": 0, "outcome": "reached", "time_s": 12.0, "trajectory": [[0.0, 0.0, 0.0, 0.0]],
+             "planned_path": [[0.0, 0.0]], "goals": [[1.0, 0.0]]}], "summary": {}}),
     }
 
 

@@ -126,3 +126,58 @@ def test_sim_survives_fuzz_of_its_subscribers_and_keeps_its_rate(router, procs):
         assert dropped.get(keys.goal, 0) >= 0.25 * refused[keys.goal]
         assert during >= 0.3 * before, (before, during)
         assert after >= 0.5 * before, (before, after)
+
+
+DASHBOARD_KEYS = ["rlnav/trainer/episodes", "rlnav/trainer/status", "rlnav/eval/results", "rlnav/robot0/episode",
+                  "rlnav/robot0/odom", "rlnav/robot0/scan", "rlnav/robot0/plan", "rlnav/robot0/goal",
+                  "rlnav/robot0/truth", "rlnav/robot0/planner/state", "rlnav/robot0/sim/status"]
+
+
+def start_dashboard(procs, router, tmp_path, port):
+    p = procs.start("dashboard", "--port", str(port), "--data-dir", str(tmp_path), "--db",
+                    str(tmp_path / "dash.sqlite"), "--connect", router, stdout=subprocess.DEVNULL)
+    wait_port(port, timeout=30)
+    return p
+
+
+def health_rate(client, seconds: float) -> tuple[float, dict]:
+    n, end, body = 0, time.monotonic() + seconds, {}
+    while time.monotonic() < end:
+        r = client.get("/api/health")
+        assert r.status_code == 200
+        body = r.json()
+        n += 1
+    return n / seconds, body
+
+
+def test_dashboard_survives_fuzz_of_every_key_it_ingests(router, procs, tmp_path):
+    httpx = pytest.importorskip("httpx")
+    port = free_port()
+    dash = start_dashboard(procs, router, tmp_path, port)
+    with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=5.0) as client, Bus(connect=[router]) as bus:
+        before, _ = health_rate(client, 2.0)
+        fz = start_fuzzer(procs, router, DASHBOARD_KEYS, count=600, seed=3)
+        n, t0 = 0, time.monotonic()
+        while fz.poll() is None:
+            assert client.get("/api/health").status_code == 200
+            n += 1
+        during = n / (time.monotonic() - t0)
+        report = json.loads(fz.stdout.read().strip().splitlines()[-1])
+        # a valid record still goes in after the flood
+        bus.put("rlnav/trainer/episodes", fuzz.valid_templates()["episodes"])
+        time.sleep(1.5)
+        assert dash.poll() is None, "the dashboard died under fuzz"
+        _, health = health_rate(client, 0.5)
+        dropped = health["dropped"]
+        total = sum(sum(c.values()) for c in report["sent"].values())
+        print(f"\nFUZZ dashboard: {total} payloads on {len(DASHBOARD_KEYS)} keys in {report['seconds']} s; "
+              f"/api/health req/s before {before:.0f}, during {during:.0f} (ratio {during / before:.2f}); "
+              f"dropped {sum(dropped.values())} {dropped}; write_failures {health['write_failures']}")
+        for key in ("rlnav/trainer/episodes", "rlnav/trainer/status", "rlnav/eval/results", "rlnav/robot0/episode"):
+            assert dropped.get(key, 0) >= 100, (key, dropped)   # lossless queues: most of 600 refused
+        assert sum(v for k, v in dropped.items() if k.startswith("rlnav/robot0/")) > 0
+        assert health["write_failures"] == 0
+        assert during >= 0.3 * before
+        eps = client.get("/api/runs/run1/episodes")
+        assert eps.status_code == 200, eps.text
+        assert any(e["episode"] == 4 for e in eps.json()["items"])

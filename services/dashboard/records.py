@@ -19,6 +19,8 @@ from services.dashboard.db import dumps, now
 Outcome = Literal["reached", "collision", "out_of_bounds", "timeout"]
 Name = Annotated[str, Field(min_length=1, max_length=200)]
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+Int64 = Annotated[int, Field(ge=-2 ** 63, le=2 ** 63 - 1)]   # SQLite's INTEGER: larger ints failed the write
+Count = Annotated[int, Field(ge=0, le=2 ** 63 - 1)]
 
 
 class _Strict(BaseModel):
@@ -32,12 +34,12 @@ def _nan_to_none(v):
 class EpisodeRecord(_Strict):
     """One training episode from ``rlnav/trainer/episodes`` (issue 5)."""
     run_id: Name
-    episode: int = Field(ge=0)
+    episode: Count
     robot: Name = "robot0"
     scenario: Name
-    seed: int
+    seed: Int64
     reward: Finite
-    length: int = Field(ge=0)
+    length: Count
     outcome: Outcome
     epsilon: Finite | None = None
     loss: float | None = None             # NaN early in training is stored as null, not refused
@@ -56,17 +58,17 @@ class RunStatus(_Strict):
     agent: Name | None = None
     config: dict = Field(default_factory=dict)
     state: Literal["running", "finished", "stopped"] = "running"
-    episodes: int = Field(0, ge=0)
-    updates: int = Field(0, ge=0)
-    transitions: int = Field(0, ge=0)
-    dropped: int = Field(0, ge=0)
+    episodes: Count = 0
+    updates: Count = 0
+    transitions: Count = 0
+    dropped: Count = 0
     stamp: Finite
 
 
 class EvalRun(_Strict):
     """One run of the evaluation JSON (DESIGN.md); the whole record is kept as sent."""
     model_config = ConfigDict(allow_inf_nan=False, extra="allow")
-    seed: int
+    seed: Int64
     outcome: Outcome
     time_s: Finite | None = None
     path_area_m2: Finite | None = None
