@@ -37,7 +37,7 @@ class Ingest:
     def __init__(self, bus: Bus, writer: Writer, live: LiveHub):
         self.bus, self.writer, self.live = bus, writer, live
         self.lockstep: dict[str, bool] = {}
-        self._touched: dict[str, float] = {}
+        self._touched: dict[str, tuple] = {}
         self._stop = threading.Event()
         self._boxes = {leaf: bus.inbox(f"{PREFIX}/*/{leaf}", maxsize=256) for leaf in LIVE_TOPICS}
         bus.on(TrainerKeys.episodes, records.decode_episode_record, self._episode_record, maxsize=4096,
@@ -64,6 +64,7 @@ class Ingest:
         if robot is None or robot == "trainer":
             return
         self.live.on_episode(robot, e)
+        self._touch(robot)
         if self.lockstep.get(robot):
             return  # training workers: the trainer reports their episodes itself
         try:
@@ -79,34 +80,44 @@ class Ingest:
     def _live_loop(self) -> None:
         while not self._stop.wait(TICK_S):
             for leaf, box in self._boxes.items():
-                latest = {}
+                by_key: dict[str, list[bytes]] = {}
                 for key, payload in box.drain():
-                    latest[key] = payload
-                decode, update = LIVE_TOPICS[leaf]
-                for key, payload in latest.items():
+                    by_key.setdefault(key, []).append(payload)
+                for key, payloads in by_key.items():
                     robot = robot_of(key)
                     if robot is None or robot in ("trainer", "eval"):
                         continue
-                    try:
-                        m = decode(payload)
-                    except ValueError as err:
-                        self.bus.count_drop(key, err)
-                        continue
-                    if update is not None:
-                        update(self.live, robot, m)
-                    else:
-                        self.lockstep[robot] = bool(m.get("lockstep"))
-                    self._touch(robot)
+                    self._apply_latest(leaf, robot, key, payloads)
 
-    def _touch(self, robot: str) -> None:
-        now = time.time()
-        if now - self._touched.get(robot, 0.0) < ROBOT_TOUCH_S:
+    def _apply_latest(self, leaf: str, robot: str, key: str, payloads: list[bytes]) -> None:
+        """Apply the newest sample that decodes; the malformed newer ones are counted, older ones superseded."""
+        decode, update = LIVE_TOPICS[leaf]
+        for payload in reversed(payloads):
+            try:
+                m = decode(payload)
+            except ValueError as err:
+                self.bus.count_drop(key, err)
+                continue
+            if update is not None:
+                update(self.live, robot, m)
+            else:
+                self.lockstep[robot] = bool(m.get("lockstep"))
+            self._touch(robot)
             return
-        self._touched[robot] = now
+
+    def _touch(self, robot: str, force: bool = False) -> None:
+        """Keep the robot's row (last seen, scenario, pose) current: every 2 s, and at once on a new scenario."""
+        now = time.time()
         s = self.live.summary(robot) or {}
         scenario, pose = s.get("scenario"), s.get("pose")
+        last_t, last_sc = self._touched.get(robot, (0.0, None))
+        if not force and now - last_t < ROBOT_TOUCH_S and scenario == last_sc:
+            return
+        self._touched[robot] = (now, scenario)
         self.writer.submit(lambda c: records.touch_robot(c, robot, now, scenario, pose))
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2.0)
+        for robot in self.live.names():   # the last state of each robot, for the next start
+            self._touch(robot, force=True)

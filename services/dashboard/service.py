@@ -14,6 +14,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from rlnav.bus import Bus, add_bus_args
+from rlnav.runtime import stop_on_signals
 from services.dashboard import records
 from services.dashboard.auth import load_or_create_token
 from services.dashboard.config import Settings
@@ -93,6 +94,9 @@ def run(args) -> int:
                                    access_log=False, timeout_graceful_shutdown=3))
     print(f"[rlnav] dashboard at http://{settings.host}:{settings.port} (db {settings.db_path}, "
           f"bus {', '.join(settings.endpoints)})", flush=True)
+    # uvicorn captures SIGINT/SIGTERM while it serves and raises them again when done: with our own
+    # handlers installed first, that second delivery only sets an event, and the cleanup below runs.
+    stop_on_signals()
     try:
         server.run()
     finally:
