@@ -1,0 +1,139 @@
+"""The learned local policy as the planner runs it: a model file in, (v, w) out. numpy only.
+
+Interface (stable; the planner's ``dqn`` and ``qlearning`` plugins wrap it)::
+
+    from rlnav.agent.policy import load_policy, ModelError
+    from rlnav.profile import get_profile
+
+    policy = load_policy("models/dqn_default.rlnav",             # a path, the file's bytes, or a ModelFile
+                         profile=get_profile("turtlebot3_burger"),  # the robot driven (default: the model's)
+                         expect_agent="dqn")                      # optional: refuse a qlearning model
+    policy.reset(plan, goals)             # plan: (N, 2) float array, the global path in the odom frame;
+                                          # goals: [(x, y), ...] in order, or None for the plan's end
+    v, w = policy.command(pose=(x, y, yaw), vel=(v, w), scan=scan)   # scan: rlnav.messages.Scan
+
+- ``load_policy`` raises :class:`ModelError` (a ``ValueError``) with a clear message for a file that is
+  unreadable, truncated, altered, of another format version, internally inconsistent (layer shapes
+  against the encoding and action count), of the wrong agent (``expect_agent``), or whose actions
+  cannot be scaled onto ``profile``. Nothing is half-loaded: the policy exists only if all checks pass.
+- ``command`` returns one of the model's actions scaled to the profile (see rlnav/agent/actions.py),
+  as Python floats; it raises :class:`ModelError` on a scan that does not cover every sector of the
+  encoding (e.g. a 270-degree lidar under a 12-sector model), checked once per scan geometry.
+  It does no safety checking: the planner's safety layer owns that.
+- ``policy.last`` after each ``command``: ``{"state": [...], "q": [...] | None, "action": int,
+  "known_state": bool}`` (``known_state`` is False when a Q-table has never seen the state).
+- ``policy.agent`` ("dqn" | "qlearning"), ``policy.model`` (the :class:`~rlnav.agent.model.ModelFile`),
+  ``policy.actions`` ((n, 2) scaled (v, w)), ``policy.describe()`` (a human summary of the model),
+  ``policy.goal_index`` (the goal it is steering for; it advances within ``goal_tolerance`` of a goal,
+  a keyword of ``reset``, default 0.2 m), ``policy.update(source)`` (new weights of the same shape
+  from the trainer's ``rlnav/trainer/weights`` bytes; on refusal the old weights stay).
+
+The control period the model was trained at is ``policy.model.dt`` (0.1 s): call ``command`` at it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rlnav.agent.encoding import Encoder, sector_of
+from rlnav.agent.model import ModelError, ModelFile
+from rlnav.profile import RobotProfile
+
+__all__ = ["LearnedPolicy", "ModelError", "load_policy"]
+
+
+def load_policy(source, profile: RobotProfile | None = None, expect_agent: str | None = None) -> "LearnedPolicy":
+    """A :class:`LearnedPolicy` from a model path, its bytes, or a :class:`ModelFile`."""
+    if isinstance(source, ModelFile):
+        model = source.validate()
+    elif isinstance(source, (bytes, bytearray, memoryview)):
+        model = ModelFile.from_bytes(bytes(source))
+    else:
+        model = ModelFile.load(source)
+    if expect_agent is not None and model.agent != expect_agent:
+        raise ModelError(f"model is a {model.agent} model, the {expect_agent} planner needs a {expect_agent} one")
+    return LearnedPolicy(model, profile)
+
+
+class LearnedPolicy:
+    def __init__(self, model: ModelFile, profile: RobotProfile | None = None):
+        self.profile = profile or model.profile
+        k = model.actions.scale_for(self.profile)
+        if not k > 0:
+            raise ModelError(f"robot profile {self.profile.name!r} cannot drive any action of the "
+                             f"{model.actions.name!r} set (max_v {self.profile.max_v}, max_w {self.profile.max_w})")
+        self.encoder = Encoder(model.encoding, dt=model.dt)
+        self._install(model)
+        self.actions = model.actions.scaled(self.profile)
+        self.last: dict = {}
+        self._checked: tuple | None = None
+
+    def _install(self, model: ModelFile) -> None:
+        self.model = model
+        self.agent = model.agent
+        if model.agent == "dqn":
+            self._q = model.qnet()
+            self._table = None
+        else:
+            self._q = None
+            self._table = {bytes(k.tobytes()): i for i, k in enumerate(model.qkeys)}
+
+    # ------------------------------------------------------------ interface
+
+    def reset(self, plan, goals=None, goal_tolerance: float = 0.2) -> None:
+        self.encoder.reset(plan, goals, goal_tolerance)
+
+    @property
+    def goal_index(self) -> int:
+        return self.encoder.goal_index
+
+    def command(self, pose, vel, scan) -> tuple[float, float]:
+        self._check_scan(scan)
+        state = self.encoder.encode(pose, vel, scan)
+        a, q, known = self.act(state)
+        self.last = {"state": state.tolist(), "q": None if q is None else q.tolist(), "action": a,
+                     "known_state": known}
+        v, w = self.actions[a]
+        return float(v), float(w)
+
+    def act(self, state: np.ndarray) -> tuple[int, np.ndarray | None, bool]:
+        """Greedy action of an encoded state: (index, Q-values, state known)."""
+        if self._q is not None:
+            q = self._q(state)
+            return int(np.argmax(q)), q, True
+        i = self._table.get(self.encoder.key(state))
+        if i is None:
+            return 0, None, False
+        q = self.model.qvalues[i]
+        return int(np.argmax(q)), q, True
+
+    def update(self, source) -> None:
+        """New weights (same agent, encoding, actions and network) from bytes, a path or a ModelFile."""
+        m = source if isinstance(source, ModelFile) else (
+            ModelFile.from_bytes(bytes(source)) if isinstance(source, (bytes, bytearray, memoryview))
+            else ModelFile.load(source))
+        old = self.model
+        if (m.agent, m.encoding, m.actions.table) != (old.agent, old.encoding, old.actions.table) or \
+                (m.network.to_dict() if m.network else None) != (old.network.to_dict() if old.network else None):
+            raise ModelError("new weights do not match the running model (agent, encoding, actions or network)")
+        self._install(m)
+
+    def describe(self) -> str:
+        return self.model.describe() + f"\nrobot       {self.profile.name}: actions scaled by " \
+                                       f"{self.model.actions.scale_for(self.profile):.3g}"
+
+    # ------------------------------------------------------------ checks
+
+    def _check_scan(self, scan) -> None:
+        key = (float(scan.angle_min), float(scan.angle_increment), len(scan.ranges))
+        if key == self._checked:
+            return
+        n = self.model.encoding.sectors
+        covered = set(sector_of(scan.angle_min + scan.angle_increment * np.arange(len(scan.ranges)), n).tolist())
+        span = abs(scan.angle_increment) * len(scan.ranges)
+        if len(covered) < n or span < 2 * math.pi - 2 * abs(scan.angle_increment) - 1e-6:
+            raise ModelError(f"the scan covers {math.degrees(span):.0f} degrees ({len(covered)} of {n} sectors); "
+                             f"the model's state needs a full 360-degree lidar")
+        self._checked = key

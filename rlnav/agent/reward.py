@@ -1,0 +1,91 @@
+"""The reward and the agent's own episode ends (paper, Sect. 3), with every constant written down.
+
+The paper: "rewarded with an inverse ratio to the closest distance to the global path, an inverse ratio
+to the angular difference and a reward if the robot reaches the goal. However, a negative reward is
+given if it is 3 m away from the global path, if it got too close to the obstacle or if the angle
+difference was more than 2.44 rad. Except for the first two rewards, the episode ends in the other
+positive/negative reward cases." It gives no magnitudes; ours are the fields of :class:`RewardConfig`.
+
+Per step (not terminal):
+    r = path_weight / (1 + d / path_scale) + angle_weight / (1 + |a| / angle_scale)
+        + progress_weight * (metres gained along the path this step) - step_cost
+with ``d`` the distance to the path and ``a`` the angle to the lookahead point (unquantised). The
+paper's reward is the first two terms; ``progress_weight`` and ``step_cost`` are 0 in its config.
+
+Ends (terminal, the value is the whole reward of that step):
+- the goal (the last one) reached: ``goal_reward``;
+- farther than ``max_path_distance`` (3 m) from the path: ``fail_reward`` (``off_path``);
+- any lidar range below ``too_close`` (m, from the lidar's centre; the body's radius is 0.105 m):
+  ``fail_reward`` (``too_close``), and so is a collision or leaving the world's bounds;
+- |angle| above ``max_angle`` (2.44 rad): ``fail_reward`` (``off_heading``).
+A timeout is a truncation, not an end: the learner bootstraps through it.
+
+Each end maps to one of the world's outcomes for the records: ``too_close`` -> ``collision``,
+``off_path`` and ``off_heading`` -> ``out_of_bounds``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from rlnav.agent.encoding import Features
+
+REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = "reached", "collision", "out_of_bounds", "timeout"
+OUTCOME_OF = {"too_close": COLLISION, "off_path": OUT_OF_BOUNDS, "off_heading": OUT_OF_BOUNDS,
+              COLLISION: COLLISION, OUT_OF_BOUNDS: OUT_OF_BOUNDS, REACHED: REACHED, TIMEOUT: TIMEOUT}
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    path_weight: float = 0.05       # per-step reward on the path (inverse ratio to the distance)
+    path_scale: float = 0.5         # m: the path term halves at this distance
+    angle_weight: float = 0.05      # per-step reward heading at the lookahead point
+    angle_scale: float = 0.35       # rad (one angle bin): the angle term halves here
+    progress_weight: float = 0.0    # per metre gained along the path (0 in the paper)
+    step_cost: float = 0.0          # per step (0 in the paper)
+    goal_reward: float = 10.0       # reaching the (last) goal
+    fail_reward: float = -10.0      # every failure end
+    max_path_distance: float = 3.0  # m (paper, Sect. 3)
+    max_angle: float = 2.44         # rad (paper, Sect. 3)
+    too_close: float = 0.2          # m of lidar range (Table 1's first band edge)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RewardConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"reward: unknown field(s) {sorted(unknown)}")
+        return cls(**d)
+
+
+def agent_end(f: Features, cfg: RewardConfig) -> str | None:
+    """The agent's own failure ends, from the state's quantities (None: go on)."""
+    if f.min_range < cfg.too_close:
+        return "too_close"
+    if f.path_distance > cfg.max_path_distance:
+        return "off_path"
+    if abs(f.angle) > cfg.max_angle:
+        return "off_heading"
+    return None
+
+
+def reward(f: Features, prev_progress: float, world_outcome: str | None, cfg: RewardConfig
+           ) -> tuple[float, bool, str | None]:
+    """(reward, terminal, end reason) of one step, from the features after it and the world's outcome.
+
+    ``world_outcome`` is the simulator's (reached, collision, out_of_bounds, timeout or None)."""
+    if world_outcome == REACHED:
+        return cfg.goal_reward, True, REACHED
+    if world_outcome in (COLLISION, OUT_OF_BOUNDS):
+        return cfg.fail_reward, True, world_outcome
+    end = agent_end(f, cfg)
+    if end is not None:
+        return cfg.fail_reward, True, end
+    r = (cfg.path_weight / (1.0 + f.path_distance / cfg.path_scale)
+         + cfg.angle_weight / (1.0 + abs(f.angle) / cfg.angle_scale)
+         + cfg.progress_weight * (f.progress - prev_progress) - cfg.step_cost)
+    return float(r), False, (TIMEOUT if world_outcome == TIMEOUT else None)
