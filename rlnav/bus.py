@@ -82,11 +82,16 @@ def robot_of(key: str) -> str | None:
 # ---------------------------------------------------------------- sessions
 
 
-def make_config(connect=(), listen=(), mode: str = "client") -> zenoh.Config:
+def make_config(connect=(), listen=(), mode: str = "client", config_file: str | None = None) -> zenoh.Config:
     """Services default to client mode: everything goes through the router they connect to, and a
     client reconnects by itself when the router restarts. Peer mode (with ``--listen``) is for direct
-    peer-to-peer links, as in ``rlnav bench loop``."""
-    conf = zenoh.Config()
+    peer-to-peer links, as in ``rlnav bench loop``.
+
+    A Zenoh config file (``--zenoh-config``, else $RLNAV_ZENOH_CONFIG) is the base when given: TLS,
+    access control, authentication (examples in ``deploy/zenoh/``); mode and endpoints given here
+    replace its own."""
+    path = config_file or os.environ.get("RLNAV_ZENOH_CONFIG")
+    conf = zenoh.Config.from_file(path) if path else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -105,6 +110,8 @@ def add_bus_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
                    help="Zenoh endpoint to listen on as well (repeatable)")
     p.add_argument("--mode", choices=("peer", "client"), default="client",
                    help="Zenoh session mode (client: through the router; peer: direct links, needs --listen)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="Zenoh config file for TLS, access control, auth (default $RLNAV_ZENOH_CONFIG; deploy/zenoh/)")
     if robot:
         p.add_argument("--robot", default="robot0", help="robot name, the <robot> of rlnav/<robot>/...")
 
@@ -161,8 +168,8 @@ class Inbox:
 class Bus:
     """One Zenoh session with publishers, inboxes and counters of dropped (malformed) messages."""
 
-    def __init__(self, connect=(), listen=(), mode: str = "client"):
-        self.session = zenoh.open(make_config(connect, listen, mode))
+    def __init__(self, connect=(), listen=(), mode: str = "client", config_file: str | None = None):
+        self.session = zenoh.open(make_config(connect, listen, mode, config_file))
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._subs: list = []
         self._threads: list[threading.Thread] = []
@@ -171,7 +178,8 @@ class Bus:
 
     @classmethod
     def from_args(cls, args) -> "Bus":
-        return cls(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode)
+        return cls(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode,
+                   config_file=getattr(args, "zenoh_config", None))
 
     def put(self, key: str, payload: bytes) -> None:
         pub = self._pubs.get(key)
