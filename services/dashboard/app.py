@@ -37,4 +37,34 @@ def create_app(ctx, token: str) -> FastAPI:
         return FileResponse(STATIC / "index.html", headers={"cache-control": "no-cache"})
 
     app.add_middleware(BearerMiddleware, token=token)
+    app.openapi = lambda: _openapi(app)
     return app
+
+
+ERROR_SCHEMA = {"type": "object", "properties": {"detail": {"type": "string"}}, "required": ["detail"]}
+
+
+def _error(description: str) -> dict:
+    return {"description": description, "content": {"application/json": {"schema": ERROR_SCHEMA}}}
+
+
+def _openapi(app: FastAPI) -> dict:
+    """FastAPI's document plus the error answers every route can give, so clients (and schemathesis)
+    know them: 400 from the HTTP server for a malformed request line or header, 401 for a changing
+    request without the token, 404 for an unknown id in the path, 409 for a job that cannot start/stop."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    from fastapi.openapi.utils import get_openapi
+    doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    for path, ops in doc["paths"].items():
+        for method, op in ops.items():
+            res = op.setdefault("responses", {})
+            res.setdefault("400", {"description": "malformed HTTP request (refused by the server)"})
+            if method != "get":
+                res.setdefault("401", _error("missing or invalid bearer token (checked before the body)"))
+            if "{" in path:
+                res.setdefault("404", _error("unknown id"))
+            if path.startswith(("/api/training", "/api/jobs", "/api/evaluations")) and method == "post":
+                res.setdefault("409", _error("too many jobs running, or the job is not running"))
+    app.openapi_schema = doc
+    return doc
