@@ -1,7 +1,10 @@
-"""The web page in Debian's headless Chromium (driven by Playwright, never a downloaded browser), while a
-real-time `rlnav sim` is driven over Zenoh and real training episodes are published: the robot moves in
-the live view, the reward curve grows, a screenshot is saved (to docs/dashboard.png as well when
-RLNAV_SAVE_SCREENSHOT=1)."""
+"""The web page in Debian's headless Chromium (driven by Playwright, never a downloaded browser) while
+`rlnav up` runs: the robot moves in the live view, the reward curve grows, a screenshot is saved (to
+docs/dashboard.png as well when RLNAV_SAVE_SCREENSHOT=1).
+
+Where `rlnav up` cannot drive or train yet (no planner or trainer service installed), or with
+RLNAV_DASHBOARD_TEST_FEED=1, the test drives robot0 itself over Zenoh (a pure-pursuit follower with
+lidar avoidance) and publishes real PyBullet training episodes on the trainer's keys."""
 
 from __future__ import annotations
 
@@ -12,8 +15,11 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO
-from dashboard_support import Follower, TrainingFeed, browser_path, start_dashboard
+import contextlib
+import importlib.util
+
+from conftest import REPO, free_port, wait_port
+from dashboard_support import Follower, TrainingFeed, browser_path
 
 pytestmark = pytest.mark.browser
 
@@ -31,11 +37,25 @@ def _playwright():
     return sync_playwright
 
 
-def test_page_shows_the_robot_moving_and_the_reward_curve_growing(router, procs, tmp_path):
+def _have(module: str) -> bool:
+    return importlib.util.find_spec(module) is not None
+
+
+def test_page_shows_the_robot_moving_and_the_reward_curve_growing(procs, tmp_path):
     sync_playwright = _playwright()
-    base, _, _ = start_dashboard(procs, router, tmp_path / "dash")
-    procs.start("sim", "--scenario", "scn1b", "--connect", router, "--beams", "180")
-    with Follower(router), TrainingFeed(router, episodes=60, period_s=0.25) as feed, sync_playwright() as pw:
+    router, port = f"tcp/127.0.0.1:{free_port()}", free_port()
+    procs.start("up", "--listen", router, "--port", str(port), "--data", str(tmp_path / "up"),
+                "--scenarios", "scn1b", "--workers", "1")
+    wait_port(port, timeout=60)
+    base = f"http://127.0.0.1:{port}"
+    forced = os.environ.get("RLNAV_DASHBOARD_TEST_FEED") == "1"
+    drive = forced or not _have("services.planner.service")
+    feed_on = forced or not _have("services.trainer.service")
+    with contextlib.ExitStack() as stack:
+        if drive:
+            stack.enter_context(Follower(router))
+        feed = stack.enter_context(TrainingFeed(router, episodes=60, period_s=0.25)) if feed_on else None
+        pw = stack.enter_context(sync_playwright())
         browser = pw.chromium.launch(executable_path=browser_path(), headless=True, args=LAUNCH_FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1500, "height": 1100})
@@ -43,11 +63,15 @@ def test_page_shows_the_robot_moving_and_the_reward_curve_growing(router, procs,
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(base + "/")
             # live view: the robot's pose as the page has it, twice, some seconds apart
-            page.wait_for_function("window.rlnav.robots.length > 0 && window.rlnav.robots[0].pose", timeout=30000)
+            page.wait_for_function("(window.rlnav.robots.find(r => r.name === 'robot0') || {}).pose", timeout=60000)
             x0 = page.evaluate("window.rlnav.robots.find(r => r.name === 'robot0').pose[0]")
             episodes0 = int(page.locator("[data-testid=kpi-episodes]").inner_text() or 0)
-            # past the box at x = 0: it has driven around it (the trail shows the detour)
-            page.wait_for_function("window.rlnav.robots.find(r => r.name === 'robot0').pose[0] > 1.0", timeout=60000)
+            if drive:  # our follower: past the box at x = 0, it has driven around it (the trail shows the detour)
+                page.wait_for_function("window.rlnav.robots.find(r => r.name === 'robot0').pose[0] > 1.0",
+                                       timeout=60000)
+            else:      # the planner of `rlnav up`: it has moved
+                page.wait_for_function(f"""(() => {{ const p = window.rlnav.robots.find(r => r.name === 'robot0').pose;
+                    return Math.hypot(p[0] - ({x0}), p[1]) > 0.3; }})()""", timeout=90000)
             hud = page.locator("[data-testid=hud-pose]").inner_text()
             assert hud != "–"
             # reward curve: more episodes on it than at first, and the moving average drawn
@@ -75,7 +99,7 @@ def test_page_shows_the_robot_moving_and_the_reward_curve_growing(router, procs,
             if os.environ.get("RLNAV_SAVE_SCREENSHOT") == "1":
                 shutil.copy(shot, REPO / "docs" / "dashboard.png")
             assert not errors, errors
-            print(f"robot x {x0:.2f} -> moved; curve {episodes0} -> {n_curve} episodes; feed sent {feed.sent}; "
+            print(f"robot x {x0:.2f} -> moved; curve {episodes0} -> {n_curve} episodes; feed sent {feed.sent if feed else 'none (trainer)'}; "
                   f"screenshot {shot}")
         finally:
             browser.close()

@@ -37,7 +37,7 @@ def test_schemathesis_finds_no_server_error(router, procs, tmp_path):
            "status_code_conformance,content_type_conformance", "--max-examples", "25", "--seed", "1",
            "-H", f"Authorization: Bearer {read_token(data)}", "--request-timeout", "10",
            "--suppress-health-check", "all", "--phases", "examples,coverage,fuzzing",
-           "--report-dir", str(tmp_path / "report"), "--no-color"]
+           "--report-dir", str(tmp_path / "report"), "--generation-database", "none", "--no-color"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     tail = (r.stdout + r.stderr)[-6000:]
     print(tail)

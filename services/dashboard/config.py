@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from rlnav.bus import connect_endpoints
@@ -28,12 +28,20 @@ class Settings(BaseSettings):
     token_file: Path | None = Field(None, description="bearer token file (default DATA_DIR/dashboard.token)")
     connect: list[str] = Field(default_factory=list, description="Zenoh endpoints (default $RLNAV_CONNECT)")
     mode: str = Field("client", description="Zenoh session mode")
+    zenoh_config: str | None = Field(None, description="Zenoh config file (TLS, access control); $RLNAV_ZENOH_CONFIG")
     listen: list[str] = Field(default_factory=list, description="Zenoh endpoints to listen on")
     trail_points: int = Field(3000, ge=10, le=100_000, description="executed-trail samples kept per robot")
     live_hz: float = Field(10.0, gt=0.0, le=50.0, description="live-view push rate (the 10 Hz control rate)")
     robot_timeout_s: float = Field(3.0, gt=0.0, description="a robot silent this long shows as offline")
     max_jobs: int = Field(4, ge=1, le=64, description="training / evaluation processes running at once")
     writer_queue: int = Field(10_000, ge=10, description="records waiting for the SQLite writer")
+
+    @model_validator(mode="after")
+    def _data_beside_db(self):
+        """Given only a database file (as ``rlnav up`` does), keep the token and job files beside it."""
+        if self.db is not None and "data_dir" not in self.model_fields_set:
+            self.data_dir = Path(self.db).parent
+        return self
 
     @property
     def db_path(self) -> Path:

@@ -102,6 +102,7 @@ class Ingest:
                 update(self.live, robot, m)
             else:
                 self.lockstep[robot] = bool(m.get("lockstep"))
+                self.live.on_sim_status(robot, m)
             self._touch(robot)
             return
 

@@ -31,7 +31,7 @@ class JobError(RuntimeError):
 
 def train_argv(p: dict, connect: list[str], out: Path) -> list[str]:
     argv = ["train", "--agent", p["agent"], "--episodes", str(p["episodes"]), "--out", str(out),
-            "--seed", str(p["seed"])]
+            "--seed", str(p["seed"]), "--run-dir", str(out.with_suffix("")), "--no-progress"]
     if p.get("workers") is not None:
         argv += ["--workers", str(p["workers"])]
     for ep in connect:
@@ -51,12 +51,14 @@ def eval_argv(p: dict, connect: list[str], out: Path) -> list[str]:
 
 class JobManager:
     def __init__(self, writer: Writer, reader: Reader, data_dir: Path, connect: list[str], max_jobs: int,
-                 on_eval_file: Callable[[str, dict], None], cwd: Path | None = None):
+                 on_eval_file: Callable[[str, dict], None], cwd: Path | None = None,
+                 zenoh_config: str | None = None):
         self.writer, self.reader = writer, reader
         self.dir = Path(data_dir) / "jobs"
         self.connect, self.max_jobs = connect, max_jobs
         self.on_eval_file = on_eval_file
         self.cwd = cwd
+        self.zenoh_config = zenoh_config
         self.procs: dict[str, subprocess.Popen] = {}
         self.lock = threading.Lock()
         self._stop = threading.Event()
@@ -73,10 +75,12 @@ class JobManager:
                 raise JobError(f"{running} jobs are running already (at most {self.max_jobs})")
             job_id = f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
             self.dir.mkdir(parents=True, exist_ok=True)
-            out = self.dir / (f"{job_id}.pt" if kind == "train" else f"{job_id}.json")
+            out = self.dir / (f"{job_id}.rlnav" if kind == "train" else f"{job_id}.json")
             argv = (train_argv if kind == "train" else eval_argv)(params, self.connect, out)
             log_path = self.dir / f"{job_id}.log"
             env = {**os.environ, "PYTHONUNBUFFERED": "1", "RLNAV_EVAL_ID": job_id, "RLNAV_JOB_ID": job_id}
+            if self.zenoh_config:  # the children reach the router the way we do (TLS, access control)
+                env["RLNAV_ZENOH_CONFIG"] = self.zenoh_config
             with open(log_path, "wb") as log:
                 proc = subprocess.Popen([sys.executable, "-m", "rlnav.cli", *argv], stdout=log,
                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env,

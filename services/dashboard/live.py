@@ -82,6 +82,7 @@ class RobotLive:
         self.truth: dict | None = None
         self.planner: dict | None = None
         self.estop = False
+        self.lockstep: bool | None = None
         self.scenario: str | None = None
         self.run: int | None = None
         self.seed: int | None = None
@@ -189,6 +190,14 @@ class LiveHub:
                                   "stamp": e.stamp}
             self._touch(r, "episode")
 
+    def on_sim_status(self, name: str, status: dict) -> None:
+        """The sim's 1 Hz status: lockstep or not, and its scenario where it says (a late joiner's map)."""
+        with self.lock:
+            r = self._robot(name)
+            r.lockstep = bool(status.get("lockstep"))
+            if isinstance(status.get("scenario"), str) and r.scenario is None:
+                r.scenario = status["scenario"]
+
     def set_estop(self, name: str, stop: bool) -> None:
         with self.lock:
             r = self._robot(name)
@@ -210,7 +219,7 @@ class LiveHub:
     def _summary(self, r: RobotLive) -> dict:
         return {"name": r.name, "online": time.time() - r.last_seen <= self.robot_timeout_s,
                 "last_seen": r.last_seen or None, "pose": r.pose(), "odom": r.odom, "goal": r.goal,
-                "estop": r.estop, "scenario": r.scenario, "run": r.run, "seed": r.seed,
+                "estop": r.estop, "lockstep": r.lockstep, "scenario": r.scenario, "run": r.run, "seed": r.seed,
                 "clearance": r.truth["clearance"] if r.truth else None,
                 "sim_time": r.truth["t"] if r.truth else None,
                 "last_outcome": r.last_outcome, "planner": r.planner, "counts": dict(r.counts)}

@@ -38,7 +38,8 @@ def add_arguments(p) -> None:
 def settings_from_args(args) -> Settings:
     given = {k: v for k, v in {"host": args.host, "port": args.port, "db": args.db, "data_dir": args.data_dir,
                                "token_file": args.token_file, "connect": args.connect, "mode": args.mode,
-                               "listen": args.listen or None}.items() if v is not None}
+                               "listen": args.listen or None,
+                               "zenoh_config": getattr(args, "zenoh_config", None)}.items() if v is not None}
     return Settings(**given)
 
 
@@ -48,7 +49,8 @@ def build(settings: Settings):
     settings.db_path.parent.mkdir(parents=True, exist_ok=True)
     token, created = load_or_create_token(settings.token_path)
     try:
-        bus = Bus(connect=settings.endpoints, listen=settings.listen, mode=settings.mode)
+        bus = Bus(connect=settings.endpoints, listen=settings.listen, mode=settings.mode,
+                  config_file=settings.zenoh_config)
     except Exception as e:  # zenoh.ZError: no router at the endpoint
         raise RuntimeError(f"cannot open the Zenoh session ({', '.join(settings.endpoints)}): {e}") from None
     writer = Writer(settings.db_path, settings.writer_queue)
@@ -60,7 +62,7 @@ def build(settings: Settings):
         writer.call(lambda c: records.store_eval(c, ev))
 
     jobs = JobManager(writer, reader, settings.data_dir, settings.endpoints, settings.max_jobs, import_eval_file,
-                      cwd=Path(__file__).resolve().parents[2])
+                      cwd=Path(__file__).resolve().parents[2], zenoh_config=settings.zenoh_config)
     ctx = Context(settings=settings, reader=reader, writer=writer, live=live, bus=bus, jobs=jobs)
     ingest = Ingest(bus, writer, live)
     return ctx, ingest, token, created

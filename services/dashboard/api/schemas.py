@@ -195,6 +195,7 @@ class RobotOut(BaseModel):
     odom: dict | None
     goal: list[float] | None
     estop: bool
+    lockstep: bool | None = Field(None, description="a lockstep sim (a training worker), from its sim/status")
     scenario: str | None
     run: int | None
     seed: int | None

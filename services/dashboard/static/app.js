@@ -218,7 +218,7 @@ function connectLive() {
     state.live = snap; state.liveCount++;
     state.robots = snap.robots;
     if (!state.selected || !selectedRobot()) {
-      const pick = state.robots.find((r) => r.online && !(r.planner && r.planner.lockstep)) || state.robots[0];
+      const pick = state.robots.find((r) => r.online && !r.lockstep) || state.robots[0];
       state.selected = pick ? pick.name : null;
     }
     requestAnimationFrame(renderLive);
