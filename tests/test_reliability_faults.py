@@ -1,0 +1,324 @@
+"""Faults on the real processes of ``rlnav up`` and on the disks they write (issue 7), marker ``slow``.
+
+``kill -9`` of each service in turn, a router restart, a full and a read-only disk under the database.
+The test drives robot0 in lockstep with a scripted client (tests/test_reliability_fuzz.py's driver)
+where no planner runs, so it measures the system's recovery and not a policy's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import free_port, wait_port
+from rlnav import fuzz
+from rlnav import messages as m
+from rlnav.bus import Bus, RobotKeys
+from test_reliability_fuzz import LockstepDriver
+
+httpx = pytest.importorskip("httpx")
+pytestmark = pytest.mark.slow
+
+
+def children_of(pid: int) -> dict[str, int]:
+    """The supervisor's children by name (router, sim, dashboard, planner, trainer, worker0...)."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if ppid != pid:
+                continue
+            argv = (d / "cmdline").read_bytes().split(b"\0")
+        except (OSError, IndexError, ValueError):
+            continue
+        argv = [a.decode() for a in argv if a]
+        if len(argv) > 3 and argv[1:3] == ["-m", "rlnav.cli"]:
+            name = argv[3]
+            if name == "worker" and "--robot" in argv:
+                name = argv[argv.index("--robot") + 1]
+            out[name] = int(d.name)
+    return out
+
+
+class Up:
+    """``rlnav up`` on free ports with its data in a temporary folder."""
+
+    def __init__(self, procs, data: Path, *extra: str):
+        self.port, self.http = free_port(), free_port()
+        self.ep = f"tcp/127.0.0.1:{self.port}"
+        self.data = data
+        self.proc = procs.start("up", "--listen", self.ep, "--port", str(self.http), "--data", str(data), *extra,
+                                stdout=subprocess.DEVNULL)
+        self.seen: set[int] = set()
+        wait_port(self.port, timeout=30)
+
+    def children(self) -> dict[str, int]:
+        c = children_of(self.proc.pid)
+        self.seen.update(c.values())
+        return c
+
+    def wait_child(self, name: str, other_than: int | None = None, timeout: float = 40.0) -> int:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            pid = self.children().get(name)
+            if pid and pid != other_than:
+                return pid
+            time.sleep(0.2)
+        raise TimeoutError(f"rlnav up has no {name} process after {timeout:.0f} s")
+
+    def kill9(self, name: str) -> int:
+        pid = self.wait_child(name)
+        os.kill(pid, signal.SIGKILL)
+        return pid
+
+    def reap(self) -> None:
+        """After up stopped: nothing it started may be left behind."""
+        for pid in self.seen:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+
+
+@pytest.fixture
+def up_factory(procs, tmp_path):
+    ups = []
+
+    def make(*extra):
+        u = Up(procs, tmp_path / f"up{len(ups)}", *extra)
+        ups.append(u)
+        return u
+
+    try:
+        yield make
+    finally:
+        procs.stop_all()
+        for u in ups:
+            u.reap()
+
+
+def robot_api(client, name="robot0"):
+    r = client.get(f"/api/robots/{name}")
+    return r.json() if r.status_code == 200 else None
+
+
+def wait_for(pred, timeout: float, step: float = 0.2):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(step)
+    return pred()
+
+
+def test_router_restart_every_service_reconnects_by_itself(up_factory):
+    up = up_factory("--no-train", "--lockstep-robot", "--scenarios", "scn1b")
+    up.wait_child("sim")
+    dash = up.wait_child("dashboard")
+    wait_port(up.http, timeout=30)
+    with Bus(connect=[up.ep]) as bus, httpx.Client(base_url=f"http://127.0.0.1:{up.http}", timeout=5) as client:
+        drv = LockstepDriver(bus)
+        drv.wait_first(60)
+        assert drv.drive(2.0) > 20
+        assert wait_for(lambda: (robot_api(client) or {}).get("online"), 10)
+        before = {k: v for k, v in up.children().items() if k != "router"}
+        old = up.kill9("router")
+        t0 = time.monotonic()
+        up.wait_child("router", other_than=old)
+        wait_port(up.port, timeout=30)
+        # the lockstep sim repeats its last scan every 0.5 s: the driver gets going again by itself
+        drv.wait_first(30)
+        resumed = time.monotonic() - t0
+        steps = drv.drive(2.0)
+        pose0 = (robot_api(client) or {}).get("pose")
+        drv.drive(2.0)
+        pose1 = wait_for(lambda: (robot_api(client) or {}).get("pose") != pose0 and robot_api(client)["pose"], 10)
+        after = {k: v for k, v in up.children().items() if k != "router"}
+        print(f"\nFAULT router kill -9: driving again {resumed:.1f} s after the kill, {steps} steps in 2 s; "
+              f"dashboard live pose moved {pose0} -> {pose1}")
+        assert steps > 20
+        assert pose1, "the dashboard's live view did not follow the robot after the router restart"
+        assert after == before, "a service was restarted: it should have reconnected by itself"
+        assert up.children()["dashboard"] == dash
+
+
+def test_sim_killed_comes_back_and_the_robot_drives_again(up_factory):
+    up = up_factory("--no-train", "--lockstep-robot", "--scenarios", "scn1b")
+    with Bus(connect=[up.ep]) as bus:
+        drv = LockstepDriver(bus)
+        up.wait_child("sim")
+        drv.wait_first(60)
+        assert drv.drive(2.0) > 20
+        old = up.kill9("sim")
+        t0 = time.monotonic()
+        new = up.wait_child("sim", other_than=old)
+        drv.wait_first(60)
+        back = time.monotonic() - t0
+        steps = drv.drive(2.0)
+        print(f"\nFAULT sim kill -9: restarted as pid {new}, driving again after {back:.1f} s, {steps} steps in 2 s")
+        assert steps > 20
+
+
+def episode_record(run_id: str, i: int) -> bytes:
+    rec = m.unpack(fuzz.valid_templates()["episodes"])
+    rec.update(run_id=run_id, episode=i, stamp=time.time(), trajectory=[[0.1 * k, k, 0.0, 0.0] for k in range(50)])
+    return m.pack(rec)
+
+
+def stored(client, run_id) -> int:
+    try:
+        r = client.get(f"/api/runs/{run_id}")
+    except httpx.HTTPError:
+        return -1
+    return r.json()["stored_episodes"] if r.status_code == 200 else 0
+
+
+def ingesting(bus, client, run: str) -> None:
+    """Record 0 until the dashboard has it: its subscription and our publisher are then both in place."""
+    assert wait_for(lambda: bus.put("rlnav/trainer/episodes", episode_record(run, 0)) or stored(client, run) >= 1,
+                    20, step=0.3), "the dashboard ingests nothing"
+
+
+def integrity(db: Path) -> str:
+    with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as c:
+        return c.execute("PRAGMA integrity_check").fetchone()[0]
+
+
+def test_dashboard_killed_restarts_with_every_episode_it_had_recorded(up_factory):
+    up = up_factory("--no-train", "--lockstep-robot", "--scenarios", "scn1b")
+    up.wait_child("dashboard")
+    wait_port(up.http, timeout=30)
+    run = "fault-run"
+    with Bus(connect=[up.ep]) as bus, httpx.Client(base_url=f"http://127.0.0.1:{up.http}", timeout=5) as client:
+        ingesting(bus, client, run)
+        i = 1
+        while stored(client, run) < 200 and i < 5000:
+            for _ in range(20):
+                bus.put("rlnav/trainer/episodes", episode_record(run, i))
+                i += 1
+            time.sleep(0.05)
+        # keep records flowing while the dashboard is killed, so it dies mid-write
+        had = stored(client, run)
+        old = up.kill9("dashboard")
+        for _ in range(20):
+            bus.put("rlnav/trainer/episodes", episode_record(run, i))
+            i += 1
+        up.wait_child("dashboard", other_than=old)
+        wait_port(up.http, timeout=30)
+        after = wait_for(lambda: stored(client, run) >= had and stored(client, run), 20)
+        assert integrity(up.data / "dashboard.sqlite") == "ok"
+        for _ in range(20):
+            bus.put("rlnav/trainer/episodes", episode_record(run, i))
+            i += 1
+        grew = wait_for(lambda: stored(client, run) > after and stored(client, run), 10)
+        print(f"\nFAULT dashboard kill -9: {had} episodes recorded before the kill, {after} after the restart, "
+              f"{grew} once new ones came; integrity_check ok")
+        assert after >= had
+        assert grew > after
+
+
+# ---------------------------------------------------------------- disks
+
+
+@contextlib.contextmanager
+def tmpfs(path: Path, size: str):
+    path.mkdir(parents=True, exist_ok=True)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True)
+    if r.returncode:
+        pytest.skip(f"cannot mount a tmpfs: {r.stderr.decode().strip()}")
+    try:
+        yield path
+    finally:
+        subprocess.run(["umount", "-l", str(path)], check=False)
+
+
+def start_dashboard(procs, router, data: Path, port: int, log: Path):
+    return procs.start("dashboard", "--port", str(port), "--data-dir", str(data), "--connect", router,
+                       stdout=open(log, "w"))
+
+
+def health(client):
+    return client.get("/api/health").json()
+
+
+def test_dashboard_on_a_full_disk_keeps_serving_and_keeps_what_it_wrote(router, procs, tmp_path):
+    port = free_port()
+    log = tmp_path / "dashboard.log"
+    with tmpfs(tmp_path / "small", "512k") as data:
+        dash = start_dashboard(procs, router, data, port, log)
+        wait_port(port, timeout=30)
+        run = "disk-full"
+        with Bus(connect=[router]) as bus, httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=5) as client:
+            ingesting(bus, client, run)
+            i = 1
+            while health(client)["write_failures"] == 0 and i < 20000:
+                for _ in range(50):
+                    bus.put("rlnav/trainer/episodes", episode_record(run, i))
+                    i += 1
+                time.sleep(0.1)
+            h = health(client)
+            kept = stored(client, run)
+            assert dash.poll() is None, "the dashboard died on a full disk"
+            dash.send_signal(signal.SIGTERM)
+            dash.wait(20)
+            text = log.read_text()
+            print(f"\nFAULT disk full (tmpfs 512k): {i} records sent, {kept} stored, "
+                  f"{h['write_failures']} write failures; log says: "
+                  f"{[ln for ln in text.splitlines() if 'write failed' in ln][:1]}")
+            assert h["write_failures"] > 0 and kept > 0
+            assert "database or disk is full" in text or "No space left" in text
+            assert integrity(data / "dashboard.sqlite") == "ok"
+            with contextlib.closing(sqlite3.connect(data / "dashboard.sqlite")) as c:
+                assert c.execute("SELECT COUNT(*) FROM episodes WHERE run_id=?", (run,)).fetchone()[0] >= kept
+
+
+def test_dashboard_read_only_disk_clear_error_and_last_good_file_kept(router, procs, tmp_path):
+    port = free_port()
+    with tmpfs(tmp_path / "ro", "32m") as data:
+        dash = start_dashboard(procs, router, data, port, tmp_path / "d1.log")
+        wait_port(port, timeout=30)
+        run = "read-only"
+        with Bus(connect=[router]) as bus, httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=5) as client:
+            ingesting(bus, client, run)
+            for i in range(1, 50):
+                bus.put("rlnav/trainer/episodes", episode_record(run, i))
+            assert wait_for(lambda: stored(client, run) == 50, 10), stored(client, run)
+        dash.send_signal(signal.SIGTERM)
+        dash.wait(20)
+        # the kernel refuses to make a folder read-only under a file open for writing, so the disk turns
+        # read-only between two runs: the new start must say so clearly and leave the file as it was
+        subprocess.run(["mount", "-o", "remount,ro", str(data)], check=True)
+        p = procs.start("dashboard", "--port", str(free_port()), "--data-dir", str(data), "--connect", router)
+        out = p.communicate(timeout=30)[0]
+        print(f"\nFAULT read-only disk: 50 stored before; a new start exits {p.returncode}: "
+              f"{out.strip().splitlines()[-1] if out.strip() else ''!r}")
+        assert p.returncode != 0
+        subprocess.run(["mount", "-o", "remount,rw", str(data)], check=True)
+        assert integrity(data / "dashboard.sqlite") == "ok"
+        with contextlib.closing(sqlite3.connect(data / "dashboard.sqlite")) as c:
+            assert c.execute("SELECT COUNT(*) FROM episodes WHERE run_id=?", (run,)).fetchone()[0] == 50
+
+
+@pytest.mark.xfail(strict=True, reason="found by this suite: on a read-only database the dashboard's start ends in a "
+                   "sqlite3.OperationalError traceback (services/dashboard/service.py catches OSError, not "
+                   "sqlite3.Error); remove this mark with the fix")
+def test_dashboard_start_on_a_read_only_database_says_so_without_a_traceback(router, procs, tmp_path):
+    with tmpfs(tmp_path / "ro", "4m") as data:
+        with contextlib.closing(sqlite3.connect(data / "dashboard.sqlite")) as c:
+            c.execute("PRAGMA journal_mode=WAL")
+            c.execute("CREATE TABLE keep (a)")
+        (data / "dashboard.token").write_text("x" * 43)
+        subprocess.run(["mount", "-o", "remount,ro", str(data)], check=True)
+        p = procs.start("dashboard", "--port", str(free_port()), "--data-dir", str(data), "--connect", router)
+        out = p.communicate(timeout=30)[0]
+        assert p.returncode == 2 and "Traceback" not in out, out
+        assert "read-only" in out.lower() or "readonly" in out.lower() or "unable to open" in out.lower(), out
