@@ -88,13 +88,15 @@ def make_config(connect=(), listen=(), mode: str = "client", config_file: str | 
     peer-to-peer links, as in ``rlnav bench loop``.
 
     A Zenoh config file (``--zenoh-config``, else $RLNAV_ZENOH_CONFIG) is the base when given: TLS,
-    access control, authentication (examples in ``deploy/zenoh/``); mode and endpoints given here
-    replace its own."""
+    access control, authentication, a router's links to other routers (examples in ``deploy/zenoh/``);
+    the mode and the endpoints given here replace its own (endpoints only when some are given)."""
     path = config_file or os.environ.get("RLNAV_ZENOH_CONFIG")
     conf = zenoh.Config.from_file(path) if path else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect or not path:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen or not path:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("scouting/multicast/enabled", "false")
     # Keep retrying a lost router forever: services reconnect by themselves when it comes back.
 

@@ -8,7 +8,6 @@ where no planner runs, so it measures the system's recovery and not a policy's.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import sqlite3
@@ -21,33 +20,12 @@ import pytest
 from conftest import free_port, wait_port
 from rlnav import fuzz
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.soak import children_of
 from test_reliability_fuzz import LockstepDriver
 
 httpx = pytest.importorskip("httpx")
 pytestmark = pytest.mark.slow
-
-
-def children_of(pid: int) -> dict[str, int]:
-    """The supervisor's children by name (router, sim, dashboard, planner, trainer, worker0...)."""
-    out = {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            if ppid != pid:
-                continue
-            argv = (d / "cmdline").read_bytes().split(b"\0")
-        except (OSError, IndexError, ValueError):
-            continue
-        argv = [a.decode() for a in argv if a]
-        if len(argv) > 3 and argv[1:3] == ["-m", "rlnav.cli"]:
-            name = argv[3]
-            if name == "worker" and "--robot" in argv:
-                name = argv[argv.index("--robot") + 1]
-            out[name] = int(d.name)
-    return out
 
 
 class Up:

@@ -1,0 +1,208 @@
+"""``rlnav bench soak --minutes M``: ``rlnav up`` with sim workers for M minutes, watched from outside.
+
+Starts ``rlnav up`` (router, dashboard, trainer, ``--workers`` sim workers, robot0's sim and planner) on
+free loopback ports with its data in a fresh folder, and reports, from the processes and the bus only:
+the resident memory (RSS) of every process at the start (after a warm-up) and at the end, the episode
+rate (the trainer's episode records, robot0's outcomes), the dropped (malformed) messages each service
+counts, and the restarts the supervisor had to make. Issue 7: memory must not grow beyond the replay
+buffer's bound.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import signal
+import subprocess
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+from rlnav import messages as msg
+from rlnav.bus import Bus, TrainerKeys
+from rlnav.procs import free_port, rlnav_argv, wait_port
+from rlnav.runtime import atomic_write
+
+
+def children_of(pid: int) -> dict[str, int]:
+    """The rlnav processes a supervisor started, by name: router, sim, planner, trainer, worker0, ..."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            if ppid != pid:
+                continue
+            argv = [a.decode() for a in (d / "cmdline").read_bytes().split(b"\0") if a]
+        except (OSError, IndexError, ValueError):
+            continue
+        if len(argv) > 3 and argv[1:3] == ["-m", "rlnav.cli"]:
+            name = argv[3]
+            if name == "worker" and "--robot" in argv:
+                name = argv[argv.index("--robot") + 1]
+            out[name] = int(d.name)
+    return out
+
+
+def rss_mib(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+class BusWatch:
+    """Counts episodes and keeps the latest status of every service, from the bus alone."""
+
+    def __init__(self, bus: Bus):
+        self.trainer_episodes = 0
+        self.outcomes: collections.Counter = collections.Counter()   # robot -> outcome events
+        self.status: dict[str, dict] = {}                              # key -> latest status map
+        bus.on(TrainerKeys.episodes, msg.unpack, self._episode, maxsize=4096, keep_latest=False)
+        bus.on("rlnav/*/episode", msg.decode_episode, self._outcome, maxsize=1024, keep_latest=False)
+        for key in (TrainerKeys.status, "rlnav/*/sim/status", "rlnav/*/planner/state"):
+            bus.on(key, msg.unpack, self._status, maxsize=256)
+
+    def _episode(self, key, rec) -> None:
+        self.trainer_episodes += 1
+
+    def _outcome(self, key, e: msg.Episode) -> None:
+        if e.event == "outcome":
+            self.outcomes[key.split("/")[1]] += 1
+
+    def _status(self, key, st) -> None:
+        self.status[key] = st
+
+    def dropped(self) -> dict[str, int]:
+        """Malformed messages each service says it dropped (sum over its keys)."""
+        out = {}
+        for key, st in self.status.items():
+            d = st.get("dropped")
+            if isinstance(d, dict):
+                out[key] = sum(v for v in d.values() if isinstance(v, int))
+            elif isinstance(d, int):
+                out[key] = d
+        return out
+
+
+def supervisor_restarts(up_log: str) -> collections.Counter:
+    """Children that died, by name, from the supervisor's own lines ("<name> exited with ...")."""
+    c: collections.Counter = collections.Counter()
+    try:
+        for line in Path(up_log).read_text(errors="replace").splitlines():
+            if line.startswith("[rlnav up] ") and " exited with " in line:
+                c[line.split()[2]] += 1
+    except OSError:
+        pass
+    return c
+
+
+def dashboard_health(port: int) -> dict | None:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=3) as r:
+            return json.loads(r.read())
+    except (OSError, ValueError):
+        return None
+
+
+def snapshot(up_pid: int) -> dict[str, dict]:
+    procs = {"up": up_pid, **children_of(up_pid)}
+    return {name: {"pid": pid, "rss_mib": rss_mib(pid)} for name, pid in procs.items()}
+
+
+def add_soak_arguments(p) -> None:
+    p.add_argument("--minutes", type=float, default=10.0, help="how long to run")
+    p.add_argument("--workers", type=int, default=4, help="lockstep sim workers feeding the trainer")
+    p.add_argument("--warmup", type=float, default=30.0, help="seconds before the start figures are taken")
+    p.add_argument("--data", default=None, help="folder for rlnav up's data (default: a new temporary one)")
+    p.add_argument("--json", default=None, help="write the figures here as JSON")
+    p.add_argument("--up-arg", action="append", default=[], help="one more option for rlnav up (repeatable)")
+
+
+def run_soak(args) -> int:
+    data = args.data or tempfile.mkdtemp(prefix="rlnav-soak-")
+    port, http = free_port(), free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    argv = rlnav_argv("up", "--listen", ep, "--port", str(http), "--workers", str(args.workers), "--data", data,
+                      *args.up_arg)
+    os.makedirs(data, exist_ok=True)
+    up_log = os.path.join(data, "up.log")
+    with open(up_log, "ab") as log:
+        up = subprocess.Popen(argv, start_new_session=True, stdout=log, stderr=subprocess.STDOUT,
+                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    seen: set[int] = set()
+    report: dict = {"minutes": args.minutes, "workers": args.workers, "data": data}
+    try:
+        wait_port(port, timeout=60)
+        with Bus(connect=[ep]) as bus:
+            watch = BusWatch(bus)
+            time.sleep(args.warmup)
+            start = snapshot(up.pid)
+            seen.update(v["pid"] for v in start.values())
+            t0, ep0, out0 = time.monotonic(), watch.trainer_episodes, sum(watch.outcomes.values())
+            end = t0 + 60.0 * args.minutes
+            dead0 = supervisor_restarts(up_log)
+            while time.monotonic() < end and up.poll() is None:
+                time.sleep(min(2.0, max(0.0, end - time.monotonic())))
+                seen.update(children_of(up.pid).values())
+            restarts = supervisor_restarts(up_log) - dead0
+            elapsed = time.monotonic() - t0
+            final = snapshot(up.pid)
+            seen.update(v["pid"] for v in final.values())
+            eps = watch.trainer_episodes - ep0
+            outs = sum(watch.outcomes.values()) - out0
+            health = dashboard_health(http) or {}
+            report.update({
+                "seconds": round(elapsed, 1),
+                "rss_mib": {n: {"start": start.get(n, {}).get("rss_mib"), "end": final.get(n, {}).get("rss_mib")}
+                            for n in sorted(set(start) | set(final))},
+                "trainer_episodes": eps, "trainer_episodes_per_min": round(60.0 * eps / elapsed, 2),
+                "robot_outcomes": outs, "robot_outcomes_per_min": round(60.0 * outs / elapsed, 2),
+                "dropped": {**watch.dropped(), "dashboard": sum((health.get("dropped") or {}).values())},
+                "dashboard_write_failures": health.get("write_failures"),
+                "trainer_status": {k: v for k, v in watch.status.get(TrainerKeys.status, {}).items()
+                                   if isinstance(v, (int, float, str))},
+                "restarts": dict(restarts), "up_alive": up.poll() is None,
+            })
+    finally:
+        if up.poll() is None:
+            os.killpg(up.pid, signal.SIGTERM)
+            try:
+                up.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(up.pid, signal.SIGKILL)
+                up.wait()
+        for pid in seen:   # nothing rlnav up started may outlive the soak
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    print_report(report)
+    if args.json:
+        atomic_write(args.json, json.dumps(report, indent=1))
+    return 0 if report.get("up_alive") and not report.get("restarts") else 1
+
+
+def print_report(r: dict) -> None:
+    print(f"rlnav bench soak: {r['minutes']} min, {r['workers']} workers, data in {r['data']}")
+    if "seconds" not in r:
+        print("  (no figures: rlnav up did not come up)")
+        return
+    print(f"  {'process':<12} {'RSS start MiB':>14} {'RSS end MiB':>12} {'growth':>8}")
+    for name, v in r["rss_mib"].items():
+        s, e = v["start"], v["end"]
+        g = f"{e - s:+.1f}" if s is not None and e is not None else "-"
+        print(f"  {name:<12} {s if s is None else round(s, 1)!s:>14} {e if e is None else round(e, 1)!s:>12} {g:>8}")
+    print(f"  trainer episodes: {r['trainer_episodes']} in {r['seconds']} s ({r['trainer_episodes_per_min']}/min); "
+          f"robot0 outcomes: {r['robot_outcomes']} ({r['robot_outcomes_per_min']}/min)")
+    print(f"  dropped messages: {r['dropped']}; dashboard write failures: {r['dashboard_write_failures']}")
+    print(f"  restarts: {r['restarts'] or 'none'}; trainer status: {r['trainer_status']}")
+
+
+add_arguments, run = add_soak_arguments, run_soak
