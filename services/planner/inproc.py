@@ -14,13 +14,15 @@ def drive(core: PlannerCore, world: World, seed: int, max_steps: int | None = No
     steps = int(max_steps or round(world.scenario.time_limit / world.dt) + 1)
     statuses: dict[str, int] = {}
     xy = [(world.x, world.y)]
+    min_clear = world.clearance
     for _ in range(steps):
         scan = world.scan()
         v, w, status = core.compute(world.t, (world.x, world.y, world.yaw), (world.v, world.w), scan)
         statuses[status] = statuses.get(status, 0) + 1
         info = world.step(v, w)
         xy.append((world.x, world.y))
+        min_clear = min(min_clear, world.clearance)
         if info.outcome is not None:
             break
     return {"outcome": world.outcome, "t": world.t, "statuses": statuses, "xy": xy,
-            "min_clearance": None}
+            "min_clearance": min_clear}
