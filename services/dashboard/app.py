@@ -24,8 +24,9 @@ the answer is 401, before the body is read. The live view's stream is `GET /api/
 
 
 def create_app(ctx, token: str) -> FastAPI:
+    # No Swagger UI or ReDoc pages: they load their scripts from a CDN. The document is at /openapi.json.
     app = FastAPI(title="rlnav dashboard", version=getattr(rlnav, "__version__", "0.1.0"),
-                  description=DESCRIPTION)
+                  description=DESCRIPTION, docs_url=None, redoc_url=None)
     app.state.ctx = ctx
     app.state.stopping = threading.Event()
     for r in (runs, episodes, evaluations, jobs, robots, system, live):

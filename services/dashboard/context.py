@@ -11,6 +11,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import zenoh
+
 from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
 from services.dashboard.config import Settings
@@ -32,6 +34,17 @@ class Context:
     started: float = field(default_factory=time.time)
     _held: set = field(default_factory=set)
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    _pubs: dict = field(default_factory=dict)
+
+    def put(self, key: str, payload: bytes, priority=zenoh.Priority.DATA) -> None:
+        """Publish an action: congestion control BLOCK (a stop or a goal is never dropped to make room,
+        unlike the bus's state topics), one publisher per key."""
+        with self._lock:
+            pub = self._pubs.get(key)
+            if pub is None:
+                pub = self._pubs[key] = self.bus.session.declare_publisher(
+                    key, congestion_control=zenoh.CongestionControl.BLOCK, priority=priority, express=True)
+        pub.put(payload)
 
     def known_robot(self, name: str) -> bool:
         if name in self.live.names():
@@ -41,14 +54,14 @@ class Context:
     def send_goal(self, robot: str, x: float, y: float, yaw: float, frame_id: str) -> tuple[str, dict]:
         key = RobotKeys(robot).goal
         g = msg.Goal(stamp=time.time(), x=x, y=y, yaw=yaw, frame_id=frame_id)
-        self.bus.put(key, msg.encode_goal(g))
+        self.put(key, msg.encode_goal(g))
         return key, {"x": x, "y": y, "yaw": yaw, "frame_id": frame_id, "stamp": g.stamp}
 
     def estop(self, robot: str, stop: bool) -> tuple[str, dict]:
         key = RobotKeys(robot).estop
         with self._lock:
             (self._held.add if stop else self._held.discard)(robot)
-        self.bus.put(key, msg.pack({"stop": bool(stop)}))
+        self.put(key, msg.pack({"stop": bool(stop)}), zenoh.Priority.REAL_TIME)
         self.live.set_estop(robot, stop)
         return key, {"stop": bool(stop)}
 
@@ -58,4 +71,4 @@ class Context:
             with self._lock:
                 held = list(self._held)
             for robot in held:
-                self.bus.put(RobotKeys(robot).estop, msg.pack({"stop": True}))
+                self.put(RobotKeys(robot).estop, msg.pack({"stop": True}), zenoh.Priority.REAL_TIME)
