@@ -159,7 +159,8 @@ def paper() -> TrainConfig:
 
 def default() -> TrainConfig:
     """Chosen from the measurements in docs/agents.md."""
-    return TrainConfig(double=True, n_step=3, huber=True)
+    return TrainConfig(double=True, n_step=3, huber=True, encoding=EncodingConfig(goal_features=True),
+                       reward=RewardConfig(progress_weight=1.0, step_cost=0.1))
 
 
 PRESETS = {"paper": paper, "default": default}

@@ -125,7 +125,7 @@ class DQN:
                     tp.lerp_(p, self.cfg.tau)
         elif self.updates % self.cfg.target_update == 0:
             self.target.load_state_dict(self.q.state_dict())
-        return float(loss), td.detach().abs().numpy()
+        return loss.item(), td.detach().abs().numpy()
 
     def numpy_params(self) -> dict[str, np.ndarray]:
         return self.q.named_numpy()

@@ -20,6 +20,12 @@ Ends (terminal, the value is the whole reward of that step):
 - |angle| above ``max_angle`` (2.44 rad): ``fail_reward`` (``off_heading``).
 A timeout is a truncation, not an end: the learner bootstraps through it.
 
+Magnitudes: the paper's step rewards are positive, so merely staying alive is worth up to
+``(path_weight + angle_weight) / (1 - gamma)`` = 10 at gamma 0.99; an agent that values that above the
+goal learns to dawdle (we saw it: timeouts circling the goal with a goal reward of 10). The goal reward
+must beat it even discounted over a run of ~100 steps (0.99^100 = 0.37): 50 does. ``step_cost``, with
+``progress_weight``, removes the dawdling incentive altogether (the default configuration).
+
 Each end maps to one of the world's outcomes for the records: ``too_close`` -> ``collision``,
 ``off_path`` and ``off_heading`` -> ``out_of_bounds``.
 """
@@ -44,8 +50,8 @@ class RewardConfig:
     angle_scale: float = 0.35       # rad (one angle bin): the angle term halves here
     progress_weight: float = 0.0    # per metre gained along the path (0 in the paper)
     step_cost: float = 0.0          # per step (0 in the paper)
-    goal_reward: float = 10.0       # reaching the (last) goal
-    fail_reward: float = -10.0      # every failure end
+    goal_reward: float = 50.0       # reaching the (last) goal (see "Magnitudes" above)
+    fail_reward: float = -20.0      # every failure end
     max_path_distance: float = 3.0  # m (paper, Sect. 3)
     max_angle: float = 2.44         # rad (paper, Sect. 3)
     too_close: float = 0.2          # m of lidar range (Table 1's first band edge)

@@ -1,0 +1,271 @@
+"""The simulator as a learning environment: ``World`` + the agents' encoding, actions and reward.
+
+Two layers over :class:`services.sim.world.World`:
+
+- :class:`NavCore`: the plain environment the trainers step (no Gymnasium overhead): ``reset(seed)``
+  returns the encoded state, ``step(action)`` returns ``(state, reward, terminated, truncated, info)``;
+  it also records the episode (trajectory, per-step rewards) for the trainer's episode records.
+- :class:`NavigationEnv`: the same as a Gymnasium env, registered as ``rlnav/Navigation-v0`` when this
+  module is imported. Its observation is the encoded state times the encoder's ``scale`` (each value
+  in about [-1, 1], what our networks see after their input scaling); its actions are
+  ``Discrete(len(action set))``::
+
+      import gymnasium as gym
+      import services.sim.gym_env  # registers rlnav/Navigation-v0
+      env = gym.make("rlnav/Navigation-v0", scenario="scenarios/train_stage2.yaml")
+
+Keywords of the env (and fields of :class:`EnvConfig`): ``scenario`` (a file or a shipped name),
+``profile``, ``actions`` ("paper" | "fine"), ``encoding`` and ``reward`` (dicts of their config fields),
+``lidar`` (dict of :class:`LidarConfig`), ``perturbation`` (dict of :class:`Perturbation`), ``dt``,
+``lidar_model`` ("analytic" | "pybullet").
+
+The lidar: the world's own ``ranges()`` casts 360 rays with PyBullet (about 0.6 ms a scan, the
+largest cost of a training step). Every body in these worlds is a box standing on the floor, so the
+same scan is also computed exactly in closed form (ray/box slab intersection, 2-D at the lidar's
+height) in about 30 us: ``lidar_model="analytic"``, the default, agrees with PyBullet's to float
+precision except on a ray that grazes a box's corner within a millimetre (tests/test_agent_env.py
+checks it), and applies the same noise and dropout. Dynamics,
+contact and outcomes stay the world's.
+
+Odometry drift (``Perturbation.odom_drift``) shifts the pose the agent *encodes*, as on a real robot;
+the world's ground truth decides the outcome.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from rlnav.agent.actions import ActionSet
+from rlnav.agent.encoding import EncodingConfig, Encoder
+from rlnav.agent.reward import OUTCOME_OF, TIMEOUT, RewardConfig, reward
+from rlnav.messages import Scan
+from rlnav.profile import get_profile
+from rlnav.scenario import Scenario, load_scenario
+from services.sim.world import LidarConfig, Perturbation, World
+
+ENV_ID = "rlnav/Navigation-v0"
+
+
+@dataclass
+class EnvConfig:
+    """Everything that shapes the environment (stored in the model file's training section)."""
+    scenario: str = "train_stage2"
+    profile: str = "burger_sim"
+    actions: str = "paper"
+    encoding: EncodingConfig = field(default_factory=EncodingConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    perturbation: Perturbation = field(default_factory=Perturbation)
+    dt: float = 0.1
+    lidar_model: str = "analytic"
+
+    def to_dict(self) -> dict:
+        return {"scenario": self.scenario, "profile": self.profile, "actions": self.actions,
+                "encoding": self.encoding.to_dict(), "reward": self.reward.to_dict(),
+                "lidar": dataclasses.asdict(self.lidar), "perturbation": dataclasses.asdict(self.perturbation),
+                "dt": self.dt, "lidar_model": self.lidar_model}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EnvConfig":
+        d = dict(d)
+        if isinstance(d.get("encoding"), dict):
+            d["encoding"] = EncodingConfig.from_dict(d["encoding"])
+        if isinstance(d.get("reward"), dict):
+            d["reward"] = RewardConfig.from_dict(d["reward"])
+        if isinstance(d.get("lidar"), dict):
+            d["lidar"] = LidarConfig(**d["lidar"])
+        if isinstance(d.get("perturbation"), dict):
+            p = dict(d["perturbation"])
+            if "limit_scale" in p:
+                p["limit_scale"] = tuple(p["limit_scale"])
+            d["perturbation"] = Perturbation(**p)
+        return cls(**d)
+
+
+# ---------------------------------------------------------------- analytic lidar
+
+
+def box_ranges(ox: float, oy: float, cos_d: np.ndarray, sin_d: np.ndarray, boxes, rmin: float,
+               rmax: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closest hit along each ray ``o + t d`` with t in [rmin, rmax] against oriented boxes
+    ``(cx, cy, sx, sy, yaw)`` (slab method). Returns (t, hit); a ray whose start lies inside a box hits it
+    at ``rmin``, as PyBullet's ray test does."""
+    best = np.full(cos_d.shape, np.inf)
+    for cx, cy, sx, sy, yaw in boxes:
+        c, s = math.cos(yaw), math.sin(yaw)
+        px, py = ox - cx, oy - cy
+        lx, ly = c * px + s * py, -s * px + c * py                      # origin in the box frame
+        dx, dy = c * cos_d + s * sin_d, -s * cos_d + c * sin_d          # directions in the box frame
+        hx, hy = sx / 2.0, sy / 2.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ix, iy = 1.0 / dx, 1.0 / dy
+            t1x, t2x = (-hx - lx) * ix, (hx - lx) * ix
+            t1y, t2y = (-hy - ly) * iy, (hy - ly) * iy
+        tmin = np.maximum(np.minimum(t1x, t2x), np.minimum(t1y, t2y))
+        tmax = np.minimum(np.maximum(t1x, t2x), np.maximum(t1y, t2y))
+        # a ray that starts inside the box (the body within range_min of it) hits at once, as in PyBullet
+        t = np.maximum(tmin, rmin)
+        ok = (t <= tmax) & (t <= rmax)
+        best = np.where(ok & (t < best), t, best)
+    return best, np.isfinite(best)
+
+
+class AnalyticLidar:
+    """The world's lidar in closed form (see the module's docstring)."""
+
+    def __init__(self, world: World):
+        self.world = world
+
+    def ranges(self) -> np.ndarray:
+        w, L = self.world, self.world.lidar
+        boxes = [(px, py, o.size[0], o.size[1], 0.0)
+                 for o, (px, py) in zip(w.setup.obstacles, w.obstacle_positions())]
+        boxes += [(wl.position[0], wl.position[1], wl.size[0], wl.size[1], wl.yaw) for wl in w.scenario.walls]
+        c, s = math.cos(w.yaw), math.sin(w.yaw)
+        cos_d = c * w._cos - s * w._sin
+        sin_d = s * w._cos + c * w._sin
+        r, hit = box_ranges(w.x, w.y, cos_d, sin_d, boxes, L.range_min, L.range_max)
+        if L.noise_std > 0:
+            r = r + w.rng.normal(0.0, L.noise_std, r.shape)
+        r = np.where(hit, np.clip(r, L.range_min, L.range_max), np.inf)
+        if L.dropout > 0:
+            r[w.rng.random(r.shape) < L.dropout] = np.inf
+        return r.astype(np.float32)
+
+    def scan(self) -> Scan:
+        w = self.world
+        return Scan(stamp=w.t, angle_min=float(w.beam_angles[0]), angle_increment=w.angle_increment,
+                    range_min=w.lidar.range_min, range_max=w.lidar.range_max, ranges=self.ranges())
+
+
+# ---------------------------------------------------------------- the plain environment
+
+
+class NavCore:
+    """World + encoding + actions + reward, stepped by the trainers (and wrapped by Gymnasium)."""
+
+    def __init__(self, config: EnvConfig | None = None, scenario: Scenario | None = None):
+        self.cfg = cfg = config or EnvConfig()
+        self.scenario = scenario or load_scenario(cfg.scenario)
+        self.profile = get_profile(cfg.profile)
+        self.world = World(self.scenario, self.profile, cfg.lidar, dt=cfg.dt, perturbation=cfg.perturbation)
+        self.lidar = AnalyticLidar(self.world) if cfg.lidar_model == "analytic" else None
+        if cfg.lidar_model not in ("analytic", "pybullet"):
+            raise ValueError(f"lidar_model must be analytic or pybullet, got {cfg.lidar_model!r}")
+        self.action_set = ActionSet.named(cfg.actions)
+        self.encoder = Encoder(cfg.encoding, dt=cfg.dt)
+        self.n_actions = len(self.action_set)
+        self.obs_dim = cfg.encoding.dim
+        self.seed = 0
+        self.record = True
+
+    def set_scenario(self, scenario: Scenario) -> None:
+        """Switch the world to another scenario (the curriculum's next stage)."""
+        self.world.close()
+        self.scenario = scenario
+        self.world = World(scenario, self.profile, self.cfg.lidar, dt=self.cfg.dt, perturbation=self.cfg.perturbation)
+        if self.lidar is not None:
+            self.lidar = AnalyticLidar(self.world)
+
+    def close(self) -> None:
+        self.world.close()
+
+    def _scan(self) -> Scan:
+        return self.lidar.scan() if self.lidar is not None else self.world.scan()
+
+    def _observe(self):
+        o = self.world.odom()
+        pose, vel = (o.x, o.y, o.yaw), (o.v, o.w)
+        scan = self._scan()
+        f = self.encoder.features(pose, scan)
+        return self.encoder.encode(pose, vel, scan, f), f
+
+    def reset(self, seed: int) -> np.ndarray:
+        w = self.world
+        w.reset(seed)
+        self.seed = seed
+        # the robot's profile may be randomised per run (Perturbation.limit_scale): scale to it
+        self.actions = self.action_set.scaled(w.profile)
+        self.encoder.reset(w.plan, w.goals, self.scenario.goal_tolerance)
+        obs, f = self._observe()
+        self._progress = f.progress
+        self.steps = 0
+        self.ret = 0.0
+        self.outcome: str | None = None
+        self.reason: str | None = None
+        self.trajectory = [[round(w.t, 4), w.x, w.y, w.yaw]] if self.record else []
+        self.rewards: list[float] = []
+        return obs
+
+    def step(self, action: int):
+        v, wz = self.actions[int(action)]
+        info = self.world.step(float(v), float(wz))
+        obs, f = self._observe()
+        r, terminated, reason = reward(f, self._progress, info.outcome, self.cfg.reward)
+        self._progress = f.progress
+        truncated = (not terminated) and info.outcome == TIMEOUT
+        self.steps += 1
+        self.ret += r
+        w = self.world
+        if self.record:
+            self.trajectory.append([round(w.t, 4), w.x, w.y, w.yaw])
+            self.rewards.append(r)
+        if terminated or truncated:
+            self.reason = reason
+            self.outcome = OUTCOME_OF[reason]
+        return obs, r, terminated, truncated, {"outcome": self.outcome, "reason": self.reason}
+
+
+# ---------------------------------------------------------------- Gymnasium
+
+
+class NavigationEnv(gym.Env):
+    """``rlnav/Navigation-v0``: see the module's docstring. ``reset(seed=s)`` draws run ``s`` of the
+    scenario; without a seed the runs follow each other from the last seed given."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scenario: str = "train_stage2", **kw):
+        cfg = EnvConfig.from_dict({"scenario": scenario, **kw})
+        self.core = NavCore(cfg)
+        self.scale = self.core.encoder.scale
+        c = cfg.encoding
+        hi = np.ones(c.dim, dtype=np.float32)
+        lo = -hi.copy()
+        lo[1:2 + c.sectors] = 0.0
+        if c.goal_features:
+            lo[2 + c.sectors] = 0.0
+        self.observation_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        self.action_space = gym.spaces.Discrete(self.core.n_actions)
+        self._next_seed = 0
+
+    def _obs(self, state):
+        return np.clip(state * self.scale, self.observation_space.low, self.observation_space.high).astype(np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._next_seed = int(seed)
+        s = self._next_seed
+        self._next_seed += 1
+        return self._obs(self.core.reset(s)), {"seed": s}
+
+    def step(self, action):
+        state, r, term, trunc, info = self.core.step(int(action))
+        return self._obs(state), float(r), bool(term), bool(trunc), info
+
+    def close(self):
+        self.core.close()
+
+
+def register() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="services.sim.gym_env:NavigationEnv")
+
+
+register()

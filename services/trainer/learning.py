@@ -1,0 +1,558 @@
+"""The learning code both training paths share: actor, learner, evaluation, curriculum, checkpoints.
+
+``rlnav train`` (services/trainer/train.py) wires an :class:`Actor` straight into a :class:`Learner`
+in one process; ``rlnav trainer`` + ``rlnav worker`` (service.py, worker.py) put the same two classes
+in separate processes with Zenoh between them. Nothing here does I/O except :class:`RunFiles`.
+
+- :class:`Actor`: runs episodes of a :class:`~services.sim.gym_env.NavCore`, epsilon-greedy on the numpy
+  network (or the Q-table) of the latest model, and returns one-step transitions and the episode record.
+- :class:`Learner`: validates and ingests transitions (wrong shapes or non-finite values are dropped and
+  counted), n-step per actor, replay buffer, DQN or Q-learning updates, epsilon schedule, the model file,
+  checkpoints.
+- :class:`Evaluator`: greedy runs of a model on fixed seeds of a scenario, through
+  :class:`~rlnav.agent.policy.LearnedPolicy` (the class the planner runs).
+- :class:`Curriculum`: the stages in order, advancing on a greedy success rate.
+"""
+
+from __future__ import annotations
+
+import collections
+import hashlib
+import io
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import msgpack
+import numpy as np
+
+from rlnav.agent.actions import ActionSet
+from rlnav.agent.config import TrainConfig
+from rlnav.agent.encoding import Encoder
+from rlnav.agent.model import ModelError, ModelFile, NetworkSpec, NumpyQNet, code_version
+from rlnav.agent.policy import LearnedPolicy
+from rlnav.agent.qlearning import QTable
+from rlnav.agent.replay import NStep, PrioritizedReplay, ReplayBuffer
+from rlnav.profile import get_profile
+from rlnav.runtime import atomic_write
+from rlnav.scenario import load_scenario
+from services.sim.gym_env import EnvConfig, NavCore
+from services.sim.world import LidarConfig, Perturbation
+
+TRAIN_SEED_STRIDE = 100_000          # training episode i of seed s draws scenario seed s * stride + i
+
+
+def env_config(cfg: TrainConfig, scenario: str, train: bool = True) -> EnvConfig:
+    """The environment of a training run (``train=False``: without the sim-to-real randomisation)."""
+    lidar = LidarConfig(range_max=cfg.encoding.range_max)
+    pert = Perturbation()
+    if train:
+        lidar = LidarConfig(range_max=cfg.encoding.range_max, noise_std=cfg.lidar_noise, dropout=cfg.lidar_dropout)
+        pert = Perturbation(odom_drift=cfg.odom_drift, latency_steps=cfg.latency_steps,
+                            limit_scale=tuple(cfg.limit_scale))
+    return EnvConfig(scenario=scenario, profile=cfg.profile, actions=cfg.actions, encoding=cfg.encoding,
+                     reward=cfg.reward, lidar=lidar, perturbation=pert)
+
+
+def epsilon_at(cfg: TrainConfig, episode: int) -> float:
+    frac = min(1.0, episode / max(1, cfg.eps_decay_episodes))
+    return cfg.eps_start + frac * (cfg.eps_end - cfg.eps_start)
+
+
+# ---------------------------------------------------------------- actor
+
+
+@dataclass
+class Episode:
+    """One finished episode: its transitions (arrays) and its record (the dashboard's fields)."""
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    ended: np.ndarray
+    record: dict
+
+
+class Actor:
+    """Epsilon-greedy episodes on one environment, acting with numpy only."""
+
+    def __init__(self, cfg: TrainConfig, robot: str = "local", scenario: str | None = None, seed: int = 0):
+        self.cfg = cfg
+        self.robot = robot
+        self.env = NavCore(env_config(cfg, scenario or cfg.curriculum[0]))
+        self.rng = np.random.default_rng(seed)
+        self.qnet: NumpyQNet | None = None
+        self.qtable: QTable | None = None
+        self.model_version = -1
+
+    def set_scenario(self, name: str) -> None:
+        if name != self.env.scenario.name:
+            self.env.set_scenario(load_scenario(name))
+
+    def set_model(self, model: ModelFile, version: int = 0) -> None:
+        if model.agent == "dqn":
+            self.qnet = model.qnet()
+        else:
+            qt = QTable(self.env.encoder, len(model.actions), self.cfg.q_alpha)
+            qt.load_arrays(model.qkeys, model.qvalues)
+            self.qtable = qt
+        self.model_version = version
+
+    def set_numpy(self, params: dict, spec: NetworkSpec) -> None:
+        """In-process shortcut: the learner's current weights, without a model file round trip."""
+        self.qnet = NumpyQNet(spec, params, self.env.encoder.scale)
+
+    def act(self, obs: np.ndarray, epsilon: float) -> int:
+        if self.rng.random() < epsilon:
+            return int(self.rng.integers(self.env.n_actions))
+        if self.qnet is not None:
+            return int(np.argmax(self.qnet(obs)))
+        if self.qtable is not None:
+            return self.qtable.act(obs)
+        return int(self.rng.integers(self.env.n_actions))
+
+    def run(self, seed: int, epsilon: float, on_step=None) -> Episode:
+        """One episode; ``on_step(obs, a, r, next_obs, terminated, ended)`` after each step (the
+        in-process learner trains there)."""
+        env = self.env
+        t0 = time.perf_counter()
+        obs = env.reset(seed)
+        O, A, R, N, T, E = [], [], [], [], [], []
+        while True:
+            a = self.act(obs, epsilon)
+            nxt, r, term, trunc, info = env.step(a)
+            ended = term or trunc
+            O.append(obs), A.append(a), R.append(r), N.append(nxt), T.append(term), E.append(ended)
+            if on_step is not None:
+                on_step(obs, a, r, nxt, term, ended)
+            obs = nxt
+            if ended:
+                break
+        rec = {"robot": self.robot, "scenario": env.scenario.name, "seed": int(seed), "reward": float(env.ret),
+               "length": int(env.steps), "outcome": env.outcome, "reason": env.reason, "epsilon": float(epsilon),
+               "time_s": round(env.world.t, 4), "wall_s": time.perf_counter() - t0, "greedy": epsilon == 0.0,
+               "trajectory": [[round(v, 4) for v in p] for p in env.trajectory],
+               "rewards": [round(float(v), 5) for v in env.rewards]}
+        return Episode(np.asarray(O, np.float32), np.asarray(A, np.int64), np.asarray(R, np.float32),
+                       np.asarray(N, np.float32), np.asarray(T, bool), np.asarray(E, bool), rec)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+# ---------------------------------------------------------------- learner
+
+
+class Learner:
+    """Replay, updates, schedule and model of one training run (DQN or Q-learning)."""
+
+    def __init__(self, cfg: TrainConfig, run_id: str = "run"):
+        self.cfg = cfg
+        self.run_id = run_id
+        self.encoder = Encoder(cfg.encoding)
+        self.actions = ActionSet.named(cfg.actions)
+        self.obs_dim, self.n_actions = cfg.encoding.dim, len(self.actions)
+        Buf = PrioritizedReplay if cfg.prioritized and cfg.agent == "dqn" else ReplayBuffer
+        kw = {"alpha": cfg.per_alpha, "beta": cfg.per_beta} if Buf is PrioritizedReplay else {}
+        self.buffer = Buf(cfg.buffer_size, self.obs_dim, seed=cfg.seed, **kw)
+        self.nstep: dict[str, NStep] = {}
+        if cfg.agent == "dqn":
+            from rlnav.agent.dqn import DQN  # torch: the learner's process only
+            self.dqn = DQN(cfg, self.obs_dim, self.n_actions, self.encoder.scale)
+            self.qtable = None
+        elif cfg.agent == "qlearning":
+            self.dqn = None
+            self.qtable = QTable(self.encoder, self.n_actions, cfg.q_alpha)
+        else:
+            raise ValueError(f"unknown agent {cfg.agent!r}; known: dqn, qlearning")
+        self.transitions = 0          # accepted one-step transitions
+        self.dropped = 0              # refused (wrong shape, non-finite, bad action)
+        self.episodes = 0             # training episodes finished
+        self.last_loss: float | None = None
+        self._losses: collections.deque = collections.deque(maxlen=200)
+        self.stage = 0
+        self.best: dict = {}
+        self.rng = np.random.default_rng(cfg.seed + 1)
+        self.started = time.time()
+        self._started_at: int | None = None   # transitions count when updates began
+        self._done = 0                         # updates done since then
+
+    # ------------------------------------------------------------ schedule
+
+    @property
+    def updates(self) -> int:
+        return self.dqn.updates if self.dqn is not None else self.qtable.updates
+
+    def epsilon(self) -> float:
+        return epsilon_at(self.cfg, self.episodes)
+
+    def mean_loss(self) -> float | None:
+        return float(np.mean(self._losses)) if self._losses else None
+
+    # ------------------------------------------------------------ ingest
+
+    def valid(self, obs, action, reward, next_obs) -> bool:
+        D = self.obs_dim
+        try:
+            return (np.shape(obs) == (D,) and np.shape(next_obs) == (D,) and 0 <= int(action) < self.n_actions
+                    and float(action) == int(action) and math.isfinite(float(reward))
+                    and bool(np.all(np.isfinite(obs))) and bool(np.all(np.isfinite(next_obs))))
+        except (TypeError, ValueError, OverflowError):
+            return False
+
+    def ingest(self, source: str, obs, action, reward, next_obs, terminated, ended) -> bool:
+        """One one-step transition from actor ``source`` (in that actor's order); False if dropped."""
+        if not self.valid(obs, action, reward, next_obs):
+            self.dropped += 1
+            ns = self.nstep.get(source)
+            if ns is not None:
+                ns.clear()  # a hole in that actor's stream: do not splice n-step returns across it
+            return False
+        ns = self.nstep.get(source)
+        if ns is None:
+            ns = self.nstep[source] = NStep(self.cfg.n_step, self.cfg.gamma)
+        for o, a, R, n, done, disc in ns.push(obs, int(action), float(reward), next_obs, bool(terminated), bool(ended)):
+            self.buffer.add(o, a, R, n, done, disc)
+            if self.qtable is not None:
+                self.qtable.update_one(o, a, R, n, done, disc)
+        self.transitions += 1
+        return True
+
+    def forget(self, source: str) -> None:
+        """An actor went away: drop its half-built n-step transitions."""
+        self.nstep.pop(source, None)
+
+    # ------------------------------------------------------------ updates
+
+    def train(self, max_updates: int | None = None) -> int:
+        """The updates owed at the replay ratio (DQN: one per ``train_freq`` transitions once the buffer
+        holds ``learning_starts``; Q-learning: ``q_replay`` replayed ones per transition), at most
+        ``max_updates``; returns how many were done."""
+        if len(self.buffer) < max(self.cfg.learning_starts, self.cfg.batch_size, 1):
+            return 0
+        if self._started_at is None:
+            self._started_at = self.transitions
+        if self.dqn is None:
+            n = self.cfg.q_replay * (self.transitions - self._started_at) - self._done
+        else:
+            n = (self.transitions - self._started_at) // self.cfg.train_freq - self._done
+        n = max(0, n if max_updates is None else min(n, max_updates))
+        for _ in range(n):
+            if self.dqn is None:
+                self.qtable.update(self.buffer.sample(1))
+                continue
+            if isinstance(self.buffer, PrioritizedReplay):
+                frac = min(1.0, self.episodes / max(1, self.cfg.episodes))
+                self.buffer.beta = self.cfg.per_beta + frac * (1.0 - self.cfg.per_beta)
+            b = self.buffer.sample(self.cfg.batch_size)
+            loss, td = self.dqn.update(b)
+            self.buffer.update_priorities(b["index"], td)
+            self._losses.append(loss)
+            self.last_loss = loss
+        self._done += n
+        return n
+
+    # ------------------------------------------------------------ models
+
+    def numpy_params(self) -> dict:
+        return self.dqn.numpy_params()
+
+    def model(self, metrics: dict | None = None) -> ModelFile:
+        c = self.cfg
+        m = ModelFile(agent=c.agent, encoding=c.encoding, actions=self.actions, profile=get_profile(c.profile),
+                      reward=c.reward, training=c.to_dict(), seed=c.seed, code_version=code_version(),
+                      created=time.time(), metrics=metrics or {"episodes": self.episodes, "updates": self.updates})
+        if self.dqn is not None:
+            m.network, m.params = self.dqn.spec, self.dqn.numpy_params()
+        else:
+            m.qkeys, m.qvalues = self.qtable.arrays()
+        return m
+
+    # ------------------------------------------------------------ checkpoints
+
+    def checkpoint(self, extra: dict | None = None, with_buffer: bool = False) -> bytes:
+        """Everything needed to resume: networks, optimiser, counters, schedule and curriculum state."""
+        body = {"config": self.cfg.to_dict(), "run_id": self.run_id, "episodes": self.episodes,
+                "transitions": self.transitions, "dropped": self.dropped, "stage": self.stage,
+                "best": self.best, "extra": extra or {}, "code_version": code_version(), "stamp": time.time(),
+                "rng": json.dumps(self.rng.bit_generator.state), "buffer_rng": json.dumps(self.buffer.rng.bit_generator.state)}
+        if self.dqn is not None:
+            body["dqn"] = self.dqn.state_dict()
+        else:
+            keys, vals = self.qtable.arrays()
+            body["qtable"] = {"keys": keys, "values": vals, "updates": self.qtable.updates}
+        if with_buffer:
+            body["buffer"] = self.buffer.state_dict()
+        return pack_checkpoint(body)
+
+    def restore(self, data: bytes, where: str = "checkpoint") -> dict:
+        """Resume from :meth:`checkpoint` bytes; refuses (ModelError) a truncated one or one that does not
+        fit this configuration, before changing anything."""
+        body = unpack_checkpoint(data, where)
+        theirs = body.get("config", {})
+        for k in ("agent", "actions", "hidden", "dueling"):
+            mine = self.cfg.to_dict()[k]
+            if theirs.get(k) != mine:
+                raise ModelError(f"{where}: trained with {k}={theirs.get(k)!r}, this run is configured with {mine!r}")
+        if theirs.get("encoding") != self.cfg.encoding.to_dict():
+            raise ModelError(f"{where}: its state encoding differs from this run's")
+        if self.dqn is not None:
+            self.dqn.load_state_dict(body["dqn"])   # checks every layer's shape first
+        else:
+            q = body["qtable"]
+            self.qtable.load_arrays(np.asarray(q["keys"]), np.asarray(q["values"]))
+            self.qtable.updates = int(q["updates"])
+        if "buffer" in body:
+            self.buffer.load_state_dict(body["buffer"])
+        self.episodes, self.dropped = int(body["episodes"]), int(body["dropped"])
+        self.transitions = int(body["transitions"])
+        self._started_at, self._done = None, 0   # updates resume once the buffer holds learning_starts
+        self.stage, self.best, self.run_id = int(body["stage"]), body.get("best") or {}, body.get("run_id", self.run_id)
+        for gen, key in ((self.rng, "rng"), (self.buffer.rng, "buffer_rng")):
+            try:
+                gen.bit_generator.state = json.loads(body[key])
+            except (KeyError, TypeError, ValueError):
+                pass
+        return body.get("extra", {})
+
+
+# ---------------------------------------------------------------- checkpoint envelope
+
+CKPT_FORMAT = "rlnav-checkpoint"
+CKPT_VERSION = 1
+
+
+def _enc(o):
+    if isinstance(o, np.ndarray):
+        return {"__nd__": True, "dtype": o.dtype.str, "shape": list(o.shape), "data": np.ascontiguousarray(o).tobytes()}
+    try:
+        import torch
+        if isinstance(o, torch.Tensor):
+            return {"__pt__": True, **_enc(o.detach().cpu().numpy())}
+    except ImportError:
+        pass
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"cannot pack {type(o).__name__}")
+
+
+def _dec(d):
+    if "__nd__" in d:
+        a = np.frombuffer(d["data"], dtype=np.dtype(d["dtype"])).reshape(d["shape"]).copy()
+        if d.get("__pt__"):
+            import torch
+            return torch.from_numpy(a)
+        return a
+    return d
+
+
+def pack_checkpoint(body: dict) -> bytes:
+    b = msgpack.packb(body, default=_enc, use_bin_type=True, strict_types=False)
+    return msgpack.packb({"format": CKPT_FORMAT, "format_version": CKPT_VERSION,
+                          "sha256": hashlib.sha256(b).hexdigest(), "body": b}, use_bin_type=True)
+
+
+def unpack_checkpoint(data: bytes, where: str = "checkpoint") -> dict:
+    try:
+        env = msgpack.unpackb(data, raw=False)
+    except Exception as e:
+        raise ModelError(f"{where}: not a checkpoint (truncated or not msgpack: {type(e).__name__})") from None
+    if not isinstance(env, dict) or env.get("format") != CKPT_FORMAT:
+        raise ModelError(f"{where}: not an rlnav checkpoint")
+    if env.get("format_version") != CKPT_VERSION:
+        raise ModelError(f"{where}: checkpoint version {env.get('format_version')!r}, this code reads {CKPT_VERSION}")
+    body = env.get("body")
+    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != env.get("sha256"):
+        raise ModelError(f"{where}: the checkpoint's body does not match its digest (truncated or altered)")
+    return msgpack.unpackb(body, raw=False, object_hook=_dec, strict_map_key=False)
+
+
+# ---------------------------------------------------------------- evaluation and curriculum
+
+
+class Evaluator:
+    """Greedy runs of a model on the same seeds each time (``cfg.eval_seed`` + i)."""
+
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.envs: dict[str, NavCore] = {}
+
+    def env(self, scenario: str) -> NavCore:
+        if scenario not in self.envs:
+            self.envs[scenario] = NavCore(env_config(self.cfg, scenario, train=False))
+        return self.envs[scenario]
+
+    def evaluate(self, model: ModelFile, scenario: str, runs: int, on_episode=None) -> dict:
+        policy = LearnedPolicy(model)
+        env = self.env(scenario)
+        outcomes: collections.Counter = collections.Counter()
+        returns = []
+        for i in range(runs):
+            seed = self.cfg.eval_seed + i
+            obs = env.reset(seed)
+            while True:
+                a, _, _ = policy.act(obs)
+                obs, r, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    break
+            outcomes[env.outcome] += 1
+            returns.append(env.ret)
+            if on_episode is not None:
+                on_episode({"robot": "eval", "scenario": env.scenario.name, "seed": seed, "reward": float(env.ret),
+                            "length": env.steps, "outcome": env.outcome, "reason": env.reason, "epsilon": 0.0,
+                            "time_s": round(env.world.t, 4), "greedy": True,
+                            "trajectory": [[round(v, 4) for v in p] for p in env.trajectory],
+                            "rewards": [round(float(v), 5) for v in env.rewards]})
+        return {"scenario": scenario, "runs": runs, "success": outcomes["reached"] / max(1, runs),
+                "mean_return": float(np.mean(returns)) if returns else 0.0, "outcomes": dict(outcomes)}
+
+    def close(self) -> None:
+        for e in self.envs.values():
+            e.close()
+
+
+# ---------------------------------------------------------------- files of a run
+
+
+class RunFiles:
+    """A run's folder: the episode log (JSON lines), the checkpoint, the best model."""
+
+    def __init__(self, run_dir, out: str | None = None):
+        self.dir = Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = self.dir / "episodes.jsonl"
+        self.ckpt_path = self.dir / "checkpoint.rlnav-ckpt"
+        self.out = Path(out) if out else self.dir / "best.rlnav"
+        self._log = None
+
+    def log(self, record: dict) -> None:
+        if self._log is None:
+            self._log = open(self.log_path, "a", buffering=1)
+        self._log.write(json.dumps(record, separators=(",", ":")) + "\n")
+
+    def save_checkpoint(self, data: bytes) -> None:
+        atomic_write(self.ckpt_path, data)
+
+    def load_checkpoint(self) -> bytes | None:
+        return self.ckpt_path.read_bytes() if self.ckpt_path.is_file() else None
+
+    def close(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+
+# ---------------------------------------------------------------- a training run
+
+
+class TrainingRun:
+    """What happens after each episode, for both paths: counting, the log, the curriculum, the periodic
+    greedy evaluation that picks the best model (written atomically to ``files.out``), checkpoints.
+
+    ``publish(kind, payload)`` receives ``("episode", record)`` and ``("model", model_bytes)`` whenever
+    they happen (the service puts them on the bus; ``rlnav train`` passes nothing)."""
+
+    def __init__(self, cfg: TrainConfig, run_id: str, files: RunFiles, publish=None, say=print):
+        self.cfg = cfg
+        self.run_id = run_id
+        self.files = files
+        self.publish = publish or (lambda kind, payload: None)
+        self.say = say
+        self.learner = Learner(cfg, run_id)
+        self.evaluator = Evaluator(cfg)
+        self.evals: list[dict] = []
+        self.solved: dict | None = None     # the first full evaluation at or above target_success
+        self.t0 = time.perf_counter()
+        self.wall_before = 0.0               # wall seconds of the run before a resume
+
+    @property
+    def stage_name(self) -> str:
+        return self.cfg.curriculum[min(self.learner.stage, len(self.cfg.curriculum) - 1)]
+
+    @property
+    def last_stage(self) -> bool:
+        return self.learner.stage >= len(self.cfg.curriculum) - 1
+
+    def wall(self) -> float:
+        return self.wall_before + time.perf_counter() - self.t0
+
+    def seed_of(self, episode: int) -> int:
+        return self.cfg.seed * TRAIN_SEED_STRIDE + episode
+
+    def done(self) -> bool:
+        return self.learner.episodes >= self.cfg.episodes or (self.cfg.stop_at_target and self.solved is not None)
+
+    # ------------------------------------------------------------ per episode
+
+    def episode_done(self, rec: dict) -> dict:
+        L = self.learner
+        L.episodes += 1
+        rec = {"run_id": self.run_id, "episode": L.episodes, **rec, "loss": L.mean_loss(), "stamp": time.time()}
+        self.files.log(rec)
+        self.publish("episode", rec)
+        if not self.last_stage:
+            if L.episodes % self.cfg.stage_check_every == 0:
+                ev = self.evaluator.evaluate(L.model(), self.stage_name, self.cfg.stage_eval_runs)
+                if ev["success"] >= self.cfg.stage_success:
+                    self.say(f"[rlnav] episode {L.episodes}: greedy success {ev['success']:.0%} on "
+                             f"{self.stage_name}; next stage {self.cfg.curriculum[L.stage + 1]}")
+                    L.stage += 1
+        elif L.episodes % self.cfg.eval_every == 0 or L.episodes >= self.cfg.episodes:
+            self.evaluate()
+        return rec
+
+    def evaluate(self) -> dict:
+        """Screening evaluation, then the full one when the screening reaches the target; keeps the best."""
+        L, c = self.learner, self.cfg
+        model = L.model()
+        scen = c.curriculum[-1]
+        ev = self.evaluator.evaluate(model, scen, c.eval_quick, on_episode=self._eval_record)
+        if ev["success"] >= c.target_success and c.eval_episodes > c.eval_quick:
+            ev = self.evaluator.evaluate(model, scen, c.eval_episodes, on_episode=self._eval_record)
+        ev.update(episode=L.episodes, updates=L.updates, wall_s=round(self.wall(), 2))
+        self.evals.append(ev)
+        score = (ev["success"], ev["mean_return"])
+        best = L.best.get("score")
+        if best is None or score > tuple(best):
+            model.metrics = {"greedy_success": ev["success"], "eval_runs": ev["runs"], "eval_scenario": scen,
+                             "eval_seed": c.eval_seed, "episodes": L.episodes, "updates": L.updates,
+                             "wall_s": round(self.wall(), 1), "mean_return": round(ev["mean_return"], 3)}
+            data = model.to_bytes()
+            atomic_write(self.files.out, data)
+            L.best = {"score": list(score), "episode": L.episodes, "success": ev["success"], "runs": ev["runs"]}
+            self.publish("model", data)
+        if self.solved is None and ev["runs"] >= c.eval_episodes and ev["success"] >= c.target_success:
+            self.solved = {"episode": L.episodes, "wall_s": round(self.wall(), 2), "success": ev["success"]}
+        return ev
+
+    def _eval_record(self, rec: dict) -> None:
+        rec = {"run_id": self.run_id, "episode": self.learner.episodes, **rec, "loss": None, "stamp": time.time()}
+        self.files.log(rec)
+        self.publish("episode", rec)
+
+    # ------------------------------------------------------------ checkpoints
+
+    def checkpoint(self, with_buffer: bool = False) -> None:
+        self.files.save_checkpoint(self.learner.checkpoint(
+            extra={"wall_s": self.wall(), "evals": self.evals[-50:], "solved": self.solved}, with_buffer=with_buffer))
+
+    def resume(self) -> bool:
+        data = self.files.load_checkpoint()
+        if data is None:
+            return False
+        extra = self.learner.restore(data, str(self.files.ckpt_path))
+        self.wall_before = float(extra.get("wall_s", 0.0))
+        self.t0 = time.perf_counter()
+        self.evals = list(extra.get("evals", []))
+        self.solved = extra.get("solved")
+        self.run_id = self.learner.run_id
+        return True
+
+    def close(self) -> None:
+        self.evaluator.close()
+        self.files.close()

@@ -1,0 +1,326 @@
+"""``rlnav trainer``: the replay-buffer learner fed by simulator workers over Zenoh.
+
+    rlnav router &
+    rlnav trainer --agent dqn --config default --episodes 600 --run-dir runs/trainer &
+    rlnav worker --robot w1 & rlnav worker --robot w2 &
+
+The trainer ingests the workers' transitions (``rlnav/trainer/transitions/*``; a malformed batch, a
+transition of the wrong shape or with a non-finite value is dropped and counted), learns with the very
+code of ``rlnav train`` (services/trainer/learning.py), publishes the model file's bytes on
+``rlnav/trainer/weights`` (every ``--weights-every`` seconds), one record per episode on
+``rlnav/trainer/episodes`` (also appended to RUN_DIR/episodes.jsonl) and its status every second on
+``rlnav/trainer/status``. Every ``--checkpoint-every`` updates it writes RUN_DIR/checkpoint.rlnav-ckpt
+atomically (networks, optimiser, counters, schedule, curriculum); started again on the same RUN_DIR
+(after a crash or ``kill -9``) it resumes from there. A worker silent for ``--worker-timeout`` seconds
+is reported lost and its half-built n-step transitions forgotten; training goes on with the others, and
+a worker that comes back rejoins. Workers on other hosts need nothing but a reachable router: the
+endpoints are configuration (``--connect``).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+
+from rlnav.agent.config import TrainConfig
+from rlnav.agent.model import ModelError
+from rlnav.bus import Bus, TrainerKeys, add_bus_args
+from rlnav.messages import DecodeError, pack, unpack
+from rlnav.runtime import set_torch_threads, stop_on_signals
+from services.trainer import wire
+from services.trainer.learning import RunFiles, TrainingRun
+
+TRANSITIONS_INBOX = 8192
+
+
+class TrainerNode:
+    def __init__(self, bus: Bus, cfg: TrainConfig, run_id: str, files: RunFiles, checkpoint_every: int = 1000,
+                 weights_every_s: float = 1.0, worker_timeout_s: float = 5.0, resume: bool = True, say=print):
+        self.bus, self.say = bus, say
+        self.run = TrainingRun(cfg, run_id, files, publish=self._publish, say=say)
+        self.resumed = resume and self.run.resume()
+        if self.resumed:
+            L = self.run.learner
+            say(f"[rlnav] trainer: resumed run {self.run.run_id} from {files.ckpt_path} at episode {L.episodes}, "
+                f"{L.updates} updates", flush=True)
+        self.cfg = cfg
+        self.checkpoint_every = checkpoint_every
+        self.weights_every_s = weights_every_s
+        self.worker_timeout_s = worker_timeout_s
+        self.transitions = bus.inbox(TrainerKeys.transitions, maxsize=TRANSITIONS_INBOX, keep_latest=False)
+        self.heartbeats = bus.inbox(wire.HEARTBEATS, maxsize=256, keep_latest=False)
+        self.workers: dict[str, dict] = {}
+        self.state = "running"
+        self._status_at = self._weights_at = 0.0
+        self._ckpt_at_updates = self.run.learner.updates
+        self.dropped_batches = 0
+
+    # ------------------------------------------------------------ outputs
+
+    def _publish(self, kind: str, payload) -> None:
+        if kind == "episode":
+            self.bus.put(TrainerKeys.episodes, wire.encode_episode(payload))
+
+    def publish_weights(self) -> None:
+        L = self.run.learner
+        m = L.model({"version": L.updates, "episodes": L.episodes, "updates": L.updates})
+        self.bus.put(TrainerKeys.weights, m.to_bytes())
+        self._weights_at = time.monotonic()
+
+    def status(self) -> dict:
+        L = self.run.learner
+        now = time.monotonic()
+        return {"run_id": self.run.run_id, "agent": self.cfg.agent, "config": self.cfg.to_dict(), "state": self.state,
+                "episodes": L.episodes, "updates": L.updates, "transitions": L.transitions,
+                "dropped": L.dropped + self.dropped_batches + self.transitions.overflow,
+                "epsilon": L.epsilon(), "stage": self.run.stage_name, "weights_version": L.updates,
+                "best": L.best, "solved": self.run.solved,
+                "workers": {r: {"transitions": w["transitions"], "episodes": w["episodes"],
+                                "alive": w["alive"], "seen_s_ago": round(now - w["seen"], 1)}
+                            for r, w in self.workers.items()}}
+
+    def publish_status(self) -> None:
+        self.bus.put(TrainerKeys.status, wire.encode_status(self.status()))
+        self._status_at = time.monotonic()
+
+    # ------------------------------------------------------------ inputs
+
+    def _seen(self, robot: str) -> dict:
+        w = self.workers.get(robot)
+        if w is None:
+            w = self.workers[robot] = {"transitions": 0, "episodes": 0, "alive": True, "seen": time.monotonic()}
+            self.say(f"[rlnav] trainer: worker {robot} joined", flush=True)
+        elif not w["alive"]:
+            w["alive"] = True
+            self.say(f"[rlnav] trainer: worker {robot} rejoined", flush=True)
+        w["seen"] = time.monotonic()
+        return w
+
+    def ingest(self, max_batches: int = 64) -> int:
+        L = self.run.learner
+        n = 0
+        for _ in range(max_batches):
+            item = self.transitions.get(timeout=0)
+            if item is None:
+                break
+            key, payload = item
+            try:
+                b = wire.decode_batch(payload)
+            except DecodeError as e:
+                self.dropped_batches += 1
+                self.bus.count_drop(key, e)
+                continue
+            if b["run_id"] not in (None, self.run.run_id):
+                continue   # a worker still on a previous run: not counted, it rebuilds on our status
+            robot = b["robot"]
+            w = self._seen(robot)
+            for i in range(b["n"]):
+                if L.ingest(robot, b["obs"][i], int(b["action"][i]), float(b["reward"][i]), b["next_obs"][i],
+                            bool(b["terminated"][i]), bool(b["ended"][i])):
+                    w["transitions"] += 1
+            n += b["n"]
+            if b["record"] is not None and self.state == "running":
+                w["episodes"] += 1
+                rec = {k: v for k, v in b["record"].items() if k not in ("run_id", "episode", "loss", "stamp")}
+                rec["robot"] = robot
+                self.run.episode_done(rec)
+        for _, payload in self.heartbeats.drain():
+            try:
+                hb = unpack(payload)
+                if hb.get("run_id") in (None, self.run.run_id) and isinstance(hb.get("robot"), str):
+                    self._seen(hb["robot"])
+            except DecodeError:
+                pass
+        return n
+
+    def check_workers(self) -> None:
+        now = time.monotonic()
+        for robot, w in self.workers.items():
+            if w["alive"] and now - w["seen"] > self.worker_timeout_s:
+                w["alive"] = False
+                self.run.learner.forget(robot)
+                self.say(f"[rlnav] trainer: worker {robot} lost (silent {now - w['seen']:.0f} s); "
+                         f"training goes on with the others", flush=True)
+
+    # ------------------------------------------------------------ loop
+
+    def step(self) -> None:
+        got = self.ingest()
+        L = self.run.learner
+        did = L.train(max_updates=32)
+        now = time.monotonic()
+        if now - self._weights_at >= self.weights_every_s and L.updates > 0 or self._weights_at == 0.0:
+            self.publish_weights()
+        if now - self._status_at >= 1.0:
+            self.check_workers()
+            self.publish_status()
+        if L.updates - self._ckpt_at_updates >= self.checkpoint_every:
+            self.run.checkpoint()
+            self._ckpt_at_updates = L.updates
+        if not got and not did:
+            time.sleep(0.002)
+
+    def loop(self, stop) -> None:
+        self.publish_status()
+        while not stop.is_set() and not self.run.done():
+            self.step()
+        self.finish("stopped" if stop.is_set() else "finished")
+
+    def finish(self, state: str) -> None:
+        if self.state != "running":
+            return
+        self.state = state
+        if state == "finished" and self.run.last_stage and (not self.run.evals or
+                                                           self.run.evals[-1]["episode"] != self.run.learner.episodes):
+            self.run.evaluate()
+        if not self.run.files.out.exists():
+            self.run.evaluate()
+        self.run.checkpoint()
+        self.publish_weights()
+        for _ in range(3):
+            self.publish_status()
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self.run.close()
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def add_arguments(p) -> None:
+    add_bus_args(p, robot=False)
+    p.add_argument("--agent", choices=("dqn", "qlearning"), default="dqn")
+    p.add_argument("--config", default="default", help="named configuration: paper | default")
+    p.add_argument("--episodes", type=int, default=None, help="training episodes (default: the config's)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a configuration field (see rlnav train --help-config)")
+    p.add_argument("--stop-at-target", action="store_true")
+    p.add_argument("--run-dir", default="runs/trainer", help="episode log, checkpoint and best model (resumed from)")
+    p.add_argument("--out", default=None, help="best model (default RUN_DIR/best.rlnav)")
+    p.add_argument("--fresh", action="store_true", help="ignore a checkpoint in RUN_DIR")
+    p.add_argument("--checkpoint-every", type=int, default=1000, help="updates between two checkpoints")
+    p.add_argument("--weights-every", type=float, default=1.0, help="seconds between two weight publications")
+    p.add_argument("--worker-timeout", type=float, default=5.0, help="seconds of silence before a worker is lost")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+
+
+def run(args) -> int:
+    from services.trainer.train import build_config, new_run_id
+    args.workers, args.help_config = 0, False
+    try:
+        cfg = build_config(args)
+    except ValueError as e:
+        print(f"rlnav trainer: {e}", file=sys.stderr)
+        return 2
+    set_torch_threads(args.threads)
+    stop = stop_on_signals()
+    files = RunFiles(args.run_dir, args.out)
+    with Bus.from_args(args) as bus:
+        try:
+            node = TrainerNode(bus, cfg, new_run_id(cfg, args.config), files, args.checkpoint_every,
+                               args.weights_every, args.worker_timeout, resume=not args.fresh)
+        except ModelError as e:
+            print(f"rlnav trainer: refused {e}", file=sys.stderr)
+            return 2
+        print(f"[rlnav] trainer {node.run.run_id}: {cfg.agent} ({args.config}), {cfg.episodes} episodes, "
+              f"run dir {files.dir}", flush=True)
+        try:
+            node.loop(stop)
+        finally:
+            node.close()
+        L = node.run.learner
+        print(f"[rlnav] trainer {node.state}: {L.episodes} episodes, {L.updates} updates, {L.transitions} "
+              f"transitions, {L.dropped + node.dropped_batches} dropped; best {L.best}", flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------- rlnav train --workers K
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_port(port: int, timeout: float = 15.0) -> None:
+    end = time.time() + timeout
+    while time.time() < end:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"the private router did not listen on port {port}")
+
+
+def train_with_workers(cfg: TrainConfig, run_id: str, run_dir: str, out: str | None, workers: int,
+                       connect: list[str] | None, progress: bool = True, say=print) -> dict:
+    """The learner here, K ``rlnav worker`` processes, and a private router unless ``connect`` is given."""
+    set_torch_threads(1)
+    procs: list[subprocess.Popen] = []
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "rlnav.cli"]
+    try:
+        if connect:
+            endpoints = list(connect)
+        else:
+            port = _free_port()
+            endpoints = [f"tcp/127.0.0.1:{port}"]
+            procs.append(subprocess.Popen([*cmd, "router", "--listen", endpoints[0]], env=env,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            _wait_port(port)
+        for k in range(workers):
+            procs.append(subprocess.Popen([*cmd, "worker", "--robot", f"worker{k}", "--exit-when-done",
+                                           *sum((["--connect", e] for e in endpoints), [])], env=env,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        stop = stop_on_signals()
+        files = RunFiles(run_dir, out)
+        t0 = time.perf_counter()
+        with Bus(connect=endpoints) as bus:
+            node = TrainerNode(bus, cfg, run_id, files, resume=False, say=say)
+            bar = None
+            if progress:
+                from tqdm import tqdm
+                bar = tqdm(total=cfg.episodes, unit="ep", dynamic_ncols=True, file=sys.stderr)
+            L = node.run.learner
+            node.publish_status()
+            last_ep = 0
+            try:
+                while not stop.is_set() and not node.run.done():
+                    node.step()
+                    if bar is not None and L.episodes != last_ep:
+                        el = time.perf_counter() - t0
+                        bar.update(L.episodes - last_ep)
+                        last_ep = L.episodes
+                        bar.set_postfix_str(f"{node.run.stage_name} {L.transitions / el:.0f} transitions/s "
+                                            f"upd={L.updates} workers={sum(w['alive'] for w in node.workers.values())}",
+                                            refresh=False)
+                node.finish("stopped" if stop.is_set() else "finished")
+            finally:
+                if bar is not None:
+                    bar.close()
+                node.close()
+        wall = time.perf_counter() - t0
+        summary = {"run_id": run_id, "config": cfg.to_dict(), "episodes": L.episodes, "updates": L.updates,
+                   "transitions": L.transitions, "dropped": L.dropped, "transitions_per_s": round(L.transitions / wall, 1),
+                   "updates_per_s": round(L.updates / wall, 1), "wall_s": round(wall, 1), "solved": node.run.solved,
+                   "evals": node.run.evals, "best": L.best, "out": str(files.out), "workers": node.status()["workers"]}
+        say(f"[rlnav] {run_id}: {L.episodes} episodes from {workers} workers, {L.transitions} transitions "
+            f"({L.transitions / wall:.0f}/s), {L.updates} updates ({L.updates / wall:.0f}/s) in {wall:.0f} s; "
+            f"best greedy success {L.best.get('success', 0):.0%}; model -> {files.out}")
+        return summary
+    finally:
+        for p in procs[::-1]:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs[::-1]:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -1,0 +1,95 @@
+"""The trainer's payloads on the bus (msgpack maps; docs/agents.md lists every field).
+
+- ``rlnav/trainer/transitions/<robot>`` (worker -> trainer): a batch of one worker's consecutive one-step
+  transitions, arrays as float32/uint8 little-endian bytes; the batch that ends an episode also carries
+  the worker's part of the episode record (``record``).
+- ``rlnav/trainer/heartbeat/<robot>`` (worker -> trainer, 1 Hz): ``{"robot", "episodes", "steps",
+  "model_version", "stamp"}``, so an idle or stuck worker is told apart from a dead one.
+- ``rlnav/trainer/weights`` (trainer -> workers and planners): the model file's bytes (rlnav/agent/model.py).
+- ``rlnav/trainer/episodes`` (trainer -> dashboard): one record per episode (see :data:`EPISODE_FIELDS`).
+- ``rlnav/trainer/status`` (trainer, 1 Hz): :data:`STATUS_FIELDS` plus ``epsilon``, ``stage`` (the
+  scenario workers should run), ``weights_version``, ``workers`` and ``best``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from rlnav.bus import PREFIX
+from rlnav.messages import DecodeError, pack, unpack
+
+WIRE_VERSION = 1
+HEARTBEATS = f"{PREFIX}/trainer/heartbeat/*"
+MAX_BATCH = 1024
+
+EPISODE_FIELDS = ("run_id", "episode", "robot", "scenario", "seed", "reward", "length", "outcome", "epsilon",
+                  "loss", "time_s", "stamp", "greedy", "trajectory", "rewards")
+STATUS_FIELDS = ("run_id", "agent", "config", "state", "episodes", "updates", "transitions", "dropped", "stamp")
+
+
+def heartbeat_of(robot: str) -> str:
+    return f"{PREFIX}/trainer/heartbeat/{robot}"
+
+
+def encode_batch(robot: str, obs, action, reward, next_obs, terminated, ended, *, run_id: str | None,
+                 episode: int, seed: int, first_step: int, model_version: int, record: dict | None = None) -> bytes:
+    obs = np.ascontiguousarray(obs, "<f4")
+    n, dim = obs.shape
+    d = {"v": WIRE_VERSION, "robot": robot, "run_id": run_id, "episode": int(episode), "seed": int(seed),
+         "first_step": int(first_step), "n": int(n), "dim": int(dim), "model_version": int(model_version),
+         "obs": obs.tobytes(), "next_obs": np.ascontiguousarray(next_obs, "<f4").tobytes(),
+         "action": np.ascontiguousarray(action, "<u1").tobytes(),
+         "reward": np.ascontiguousarray(reward, "<f4").tobytes(),
+         "terminated": np.ascontiguousarray(terminated, "<u1").tobytes(),
+         "ended": np.ascontiguousarray(ended, "<u1").tobytes()}
+    if record is not None:
+        d["record"] = record
+    return pack(d)
+
+
+def decode_batch(payload: bytes) -> dict:
+    """A transitions batch as arrays; raises DecodeError on anything malformed (wrong sizes included).
+    Values are not checked here: the learner drops non-finite transitions one by one and counts them."""
+    m = unpack(payload)
+    if m.get("v") != WIRE_VERSION:
+        raise DecodeError(f"transitions: wire version {m.get('v')!r}, expected {WIRE_VERSION}")
+    robot = m.get("robot")
+    if not isinstance(robot, str) or not robot:
+        raise DecodeError("transitions: missing robot")
+    try:
+        n, dim = int(m["n"]), int(m["dim"])
+    except (KeyError, TypeError, ValueError):
+        raise DecodeError("transitions: missing n or dim") from None
+    if not (0 < n <= MAX_BATCH and 0 < dim <= 256):
+        raise DecodeError(f"transitions: n={n}, dim={dim} out of range")
+    out = {"robot": robot, "n": n, "dim": dim, "run_id": m.get("run_id"), "record": m.get("record"),
+           "episode": m.get("episode"), "seed": m.get("seed"), "model_version": m.get("model_version")}
+    for key, dtype, count in (("obs", "<f4", n * dim), ("next_obs", "<f4", n * dim), ("action", "<u1", n),
+                              ("reward", "<f4", n), ("terminated", "<u1", n), ("ended", "<u1", n)):
+        v = m.get(key)
+        if not isinstance(v, bytes) or len(v) != count * np.dtype(dtype).itemsize:
+            raise DecodeError(f"transitions: field {key!r} does not hold {count} values of {dtype}")
+        out[key] = np.frombuffer(v, dtype=dtype)
+    out["obs"] = out["obs"].reshape(n, dim)
+    out["next_obs"] = out["next_obs"].reshape(n, dim)
+    if out["record"] is not None and not isinstance(out["record"], dict):
+        raise DecodeError("transitions: record is not a map")
+    return out
+
+
+def encode_episode(rec: dict) -> bytes:
+    """The dashboard's episode record: exactly :data:`EPISODE_FIELDS`."""
+    return pack({k: _finite(rec.get(k)) for k in EPISODE_FIELDS})
+
+
+def encode_status(status: dict) -> bytes:
+    return pack({**status, "stamp": time.time()})
+
+
+def _finite(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v

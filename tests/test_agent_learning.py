@@ -1,0 +1,188 @@
+"""The learning code: a DQN update moves Q toward the Bellman target, Q-learning learns a corridor,
+n-step returns, prioritized replay, bad transitions dropped and counted, checkpoints round trip and
+refusal of bad ones (never half-loaded)."""
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from rlnav.agent.config import TrainConfig, preset  # noqa: E402
+from rlnav.agent.dqn import DQN  # noqa: E402
+from rlnav.agent.encoding import Encoder  # noqa: E402
+from rlnav.agent.model import ModelError  # noqa: E402
+from rlnav.agent.replay import NStep, PrioritizedReplay  # noqa: E402
+from services.trainer.learning import Learner, pack_checkpoint, unpack_checkpoint  # noqa: E402
+
+
+def fixed_batch(n=64, seed=0):
+    rng = np.random.default_rng(seed)
+    return {"obs": rng.uniform(0, 3, (n, 14)).astype(np.float32), "action": rng.integers(0, 3, n),
+            "reward": rng.normal(0, 1, n).astype(np.float32), "next_obs": rng.uniform(0, 3, (n, 14)).astype(np.float32),
+            "done": (rng.random(n) < 0.2).astype(np.float32), "discount": np.full(n, 0.99, np.float32),
+            "weight": np.ones(n, np.float32)}
+
+
+@pytest.mark.parametrize("double, dueling, huber", [(False, False, False), (True, True, True)])
+def test_dqn_update_moves_q_toward_the_bellman_target(double, dueling, huber):
+    cfg = TrainConfig(double=double, dueling=dueling, huber=huber, lr=3e-3, target_update=10_000)
+    dqn = DQN(cfg, 14, 3, Encoder().scale)
+    b = fixed_batch()
+    obs, act = torch.from_numpy(b["obs"]), torch.from_numpy(b["action"])
+    with torch.no_grad():
+        nxt = torch.from_numpy(b["next_obs"])
+        q_next = dqn.target(nxt)
+        a_next = (dqn.q(nxt) if double else q_next).argmax(1, keepdim=True)
+        y = torch.from_numpy(b["reward"]) + 0.99 * (1 - torch.from_numpy(b["done"])) * q_next.gather(1, a_next).squeeze(1)
+
+    def err():
+        with torch.no_grad():
+            return float((dqn.q(obs).gather(1, act[:, None]).squeeze(1) - y).pow(2).mean())
+
+    e0 = err()
+    loss, td = dqn.update(b)
+    assert err() < e0
+    assert loss > 0 and td.shape == (64,)
+    for _ in range(50):          # the target net is frozen (target_update 10000): y does not move
+        dqn.update(b)
+    assert err() < 0.5 * e0
+
+
+def test_target_network_is_copied_every_c_updates():
+    cfg = TrainConfig(target_update=3)
+    dqn = DQN(cfg, 14, 3, Encoder().scale)
+    b = fixed_batch()
+    t0 = dqn.target.named_numpy()["out.weight"].copy()
+    dqn.update(b), dqn.update(b)
+    assert np.array_equal(dqn.target.named_numpy()["out.weight"], t0)
+    dqn.update(b)
+    assert np.array_equal(dqn.target.named_numpy()["out.weight"], dqn.q.named_numpy()["out.weight"])
+
+
+def corridor_obs(pos: int) -> np.ndarray:
+    """State of cell ``pos`` of a 1-D corridor, written as an encoded state (path distance = 0.2 * pos)."""
+    o = np.full(14, 3.5, np.float32)
+    o[0], o[1] = 0.0, 0.2 * pos
+    return o
+
+
+def test_qlearning_learns_a_tiny_deterministic_corridor():
+    """Cells 0..4; action 0 steps forward, 1 back, 2 stays. Cell 4 is the goal (+10, terminal),
+    stepping back from cell 0 fails (-10, terminal), every other step costs 0.1."""
+    cfg = preset("paper", "qlearning").replace(q_alpha=0.5, gamma=0.9, learning_starts=10**9)
+    L = Learner(cfg)
+    rng = np.random.default_rng(0)
+    for ep in range(300):
+        pos = int(rng.integers(0, 4))
+        for t in range(30):
+            a = int(rng.integers(3)) if rng.random() < 0.3 else L.qtable.act(corridor_obs(pos))
+            nxt = pos + (1 if a == 0 else -1 if a == 1 else 0)
+            if nxt >= 4:
+                r, term = 10.0, True
+            elif nxt < 0:
+                r, term = -10.0, True
+            else:
+                r, term = -0.1, False
+            ended = term or t == 29
+            L.ingest("corridor", corridor_obs(pos), a, r, corridor_obs(max(nxt, 0)), term, ended)
+            pos = nxt
+            if ended:
+                break
+    assert [L.qtable.act(corridor_obs(p)) for p in range(4)] == [0, 0, 0, 0]
+    # Q(3, forward) = 10 exactly (terminal); Q(2, forward) = -0.1 + 0.9 * 10
+    assert L.qtable.values(corridor_obs(3))[0] == pytest.approx(10.0, abs=0.01)
+    assert L.qtable.values(corridor_obs(2))[0] == pytest.approx(8.9, abs=0.05)
+    m = L.model()
+    assert m.agent == "qlearning" and len(m.qkeys) == 4      # cells 0..3; the goal cell is never left
+
+
+def test_n_step_returns_and_their_discount():
+    ns = NStep(3, 0.5)
+    o = [np.full(2, i, np.float32) for i in range(6)]
+    out = []
+    for i in range(4):
+        out += ns.push(o[i], 0, 1.0, o[i + 1], False, False)
+    assert len(out) == 2
+    obs, a, R, nxt, done, disc = out[0]
+    assert obs[0] == 0 and R == pytest.approx(1 + 0.5 + 0.25) and nxt[0] == 3 and disc == pytest.approx(0.125)
+    out = ns.push(o[4], 0, 2.0, o[5], True, True)        # terminal: flush what is pending
+    assert [x[0][0] for x in out] == [2, 3, 4]
+    assert out[-1][2] == pytest.approx(2.0) and out[-1][4] is True and out[-1][5] == pytest.approx(0.5)
+    assert out[0][2] == pytest.approx(1 + 0.5 * 1 + 0.25 * 2)
+
+
+def test_prioritized_replay_samples_by_priority():
+    buf = PrioritizedReplay(100, 2, seed=0)
+    for i in range(10):
+        buf.add(np.zeros(2), 0, 0.0, np.zeros(2), False, 0.99)
+    buf.update_priorities(np.arange(10), np.r_[np.full(9, 1e-6), 100.0])
+    b = buf.sample(64)
+    assert (b["index"] == 9).mean() > 0.9
+    assert b["weight"].max() == pytest.approx(1.0) and (b["weight"] > 0).all()
+    buf.update_priorities(np.arange(10), np.ones(10))
+    assert len(set(buf.sample(200)["index"].tolist())) == 10
+
+
+def test_bad_transitions_are_dropped_and_counted():
+    L = Learner(preset("paper"))
+    good = np.zeros(14, np.float32)
+    assert L.ingest("w", good, 1, 0.5, good, False, False)
+    bad_nan = good.copy()
+    bad_nan[3] = np.nan
+    for args in [(np.zeros(13, np.float32), 1, 0.5, good), (bad_nan, 1, 0.5, good), (good, 3, 0.5, good),
+                 (good, -1, 0.5, good), (good, 1, float("inf"), good), (good, 1, 0.5, np.full(14, np.inf)),
+                 ("nope", 1, 0.5, good), (good, 1.5, 0.5, good)]:
+        assert not L.ingest("w", *args, False, False)
+    assert (L.transitions, L.dropped, len(L.buffer)) == (1, 8, 1)
+
+
+def _trained_learner(cfg, steps=300):
+    L = Learner(cfg)
+    rng = np.random.default_rng(0)
+    for i in range(steps):
+        L.ingest("w", rng.uniform(0, 3, 14).astype(np.float32), int(rng.integers(3)), float(rng.normal()),
+                 rng.uniform(0, 3, 14).astype(np.float32), False, i % 50 == 49)
+        L.train()
+    L.episodes, L.stage = 6, 1
+    return L
+
+
+def test_checkpoint_round_trip():
+    cfg = preset("default").replace(learning_starts=64)
+    L = _trained_learner(cfg)
+    assert L.updates > 100
+    data = L.checkpoint(extra={"wall_s": 12.5})
+    L2 = Learner(cfg)
+    extra = L2.restore(data)
+    assert extra == {"wall_s": 12.5}
+    assert (L2.updates, L2.episodes, L2.transitions, L2.stage) == (L.updates, L.episodes, L.transitions, 1)
+    for k, v in L.dqn.q.named_numpy().items():
+        assert np.array_equal(v, L2.dqn.q.named_numpy()[k])
+    s1, s2 = L.dqn.opt.state_dict(), L2.dqn.opt.state_dict()
+    for i in s1["state"]:
+        assert torch.equal(s1["state"][i]["exp_avg_sq"], s2["state"][i]["exp_avg_sq"])
+    assert L2.epsilon() == L.epsilon()
+    # with the buffer
+    L3 = Learner(cfg)
+    L3.restore(L.checkpoint(with_buffer=True))
+    assert len(L3.buffer) == len(L.buffer) and np.array_equal(L3.buffer.obs[:10], L.buffer.obs[:10])
+
+
+def test_bad_checkpoints_are_refused_and_nothing_is_half_loaded():
+    cfg = preset("default").replace(learning_starts=64)
+    data = _trained_learner(cfg).checkpoint()
+    fresh = Learner(cfg)
+    before = fresh.dqn.q.named_numpy()
+    for bad in (data[: len(data) // 2], data[:-1], b"", b"\x93garbage"):
+        with pytest.raises(ModelError, match="truncated|not"):
+            fresh.restore(bad, "ckpt")
+    other = Learner(cfg.replace(hidden=(32, 32)))
+    with pytest.raises(ModelError, match="hidden=\\[64, 128, 32\\].*\\[32, 32\\]"):
+        other.restore(data, "ckpt")
+    # a checkpoint whose layer shapes lie about its config: refused by the shape check
+    body = unpack_checkpoint(data)
+    body["dqn"]["q"]["fc1.weight"] = np.zeros((128, 60), np.float32)
+    with pytest.raises(ModelError, match="configured network"):
+        fresh.restore(pack_checkpoint(body), "ckpt")
+    after = fresh.dqn.q.named_numpy()
+    assert all(np.array_equal(before[k], after[k]) for k in before) and fresh.updates == 0
