@@ -205,11 +205,13 @@ def msgpack_tree(data: bytes):
 # ---------------------------------------------------------------- sending
 
 
-def send(bus: Bus, keys: list[str], count: int, seed: int = 0, rate: float | None = None) -> dict:
+def send(bus: Bus, keys: list[str], count: int, seed: int = 0, rate: float | None = None,
+         template: bytes | None = None) -> dict:
     """Put ``count`` malformed payloads on each of ``keys`` (interleaved); ``rate`` caps messages/s.
+    ``template`` (a valid payload) is for keys whose type rlnav.messages does not know.
 
     Returns the kinds sent per key and the time it took."""
-    fuzzers = {k: Fuzzer(seed + i, template_for(k)) for i, k in enumerate(keys)}
+    fuzzers = {k: Fuzzer(seed + i, template_for(k) or template) for i, k in enumerate(keys)}
     sent = {k: collections.Counter() for k in keys}
     t0 = time.monotonic()
     n = 0
@@ -233,10 +235,13 @@ def main(argv=None) -> int:
     p.add_argument("--count", type=int, default=1000, help="payloads per key")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=None, help="messages per second in all (default: as fast as it can)")
+    p.add_argument("--template-file", default=None,
+                   help="a valid payload to break, for keys whose message type rlnav.messages does not know")
     args = p.parse_args(argv)
+    template = open(args.template_file, "rb").read() if args.template_file else None
     with Bus(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode) as bus:
         time.sleep(0.5)  # let the router learn our publishers' interest before the first put
-        report = send(bus, args.key, args.count, args.seed, args.rate)
+        report = send(bus, args.key, args.count, args.seed, args.rate, template)
         time.sleep(0.5)
     print(json.dumps(report), flush=True)
     return 0

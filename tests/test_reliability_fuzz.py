@@ -43,8 +43,11 @@ def test_shared_decoders_refuse_with_decode_error_only(leaf):
     assert DECODERS[leaf](fuzz.valid_templates()[leaf]) is not None
 
 
-def start_fuzzer(procs, router: str, keys: list[str], count: int, seed: int = 1, rate: float | None = None):
+def start_fuzzer(procs, router: str, keys: list[str], count: int, seed: int = 1, rate: float | None = None,
+                 template: str | None = None):
     argv = [sys.executable, "-m", "rlnav.fuzz", "--connect", router, "--count", str(count), "--seed", str(seed)]
+    if template:
+        argv += ["--template-file", template]
     for k in keys:
         argv += ["--key", k]
     if rate:
@@ -181,3 +184,109 @@ def test_dashboard_survives_fuzz_of_every_key_it_ingests(router, procs, tmp_path
         eps = client.get("/api/runs/run1/episodes")
         assert eps.status_code == 200, eps.text
         assert any(e["episode"] == 4 for e in eps.json()["items"])
+
+
+def cmd_rate(box, seconds: float) -> float:
+    box.drain()
+    time.sleep(seconds)
+    return len(box.drain()) / seconds
+
+
+def test_planner_survives_fuzz_of_its_subscribers_and_keeps_its_control_rate(router, procs):
+    pytest.importorskip("services.planner.service")
+    keys = RobotKeys("robot0")
+    with Bus(connect=[router]) as bus:
+        cmds = bus.inbox(keys.cmd_vel, maxsize=4096, keep_latest=False)
+        state = bus.inbox(keys.planner_state, maxsize=8)
+        procs.start("sim", "--scenario", "scn1b", "--connect", router, stdout=subprocess.DEVNULL)
+        planner = procs.start("planner", "--planner", "dwa", "--connect", router, stdout=subprocess.DEVNULL)
+        assert cmds.get(timeout=60) is not None, "the planner publishes no cmd_vel"
+        time.sleep(2.0)
+        before = cmd_rate(cmds, 4.0)
+        # goal: see the test below
+        targets = [keys.scan, keys.odom, keys.plan, keys.estop, keys.episode, "rlnav/trainer/weights"]
+        fz = start_fuzzer(procs, router, targets, count=800, seed=5)
+        cmds.drain()
+        t0 = time.monotonic()
+        fz.wait(timeout=240)
+        during = len(cmds.drain()) / (time.monotonic() - t0)
+        report = json.loads(fz.stdout.read().strip().splitlines()[-1])
+        time.sleep(1.5)
+        assert planner.poll() is None, "the planner died under fuzz"
+        state.drain()
+        after = cmd_rate(cmds, 3.0)
+        st = latest(state)
+        dropped = st["dropped"]
+        print(f"\nFUZZ planner: {800 * len(targets)} payloads on {len(targets)} keys in {report['seconds']} s; "
+              f"cmd_vel/s before {before:.1f}, during {during:.1f} (ratio {during / before:.2f}), after {after:.1f}; "
+              f"dropped {sum(dropped.values())} {dropped}; plugin errors {st.get('plugin_errors')}, "
+              f"weights refused {st.get('weights_refused')}")
+        assert all(dropped.get(k, 0) > 0 for k in targets), dropped
+        assert during >= 0.5 * before and after >= 0.7 * before, (before, during, after)
+
+
+@pytest.mark.xfail(strict=True, reason="found by this suite: a goal far outside the world (fuzzed 1e308) makes the "
+                   "planner's global plan allocate an impossible grid; the ValueError escapes the planner's poll "
+                   "and kills it (services/planner/service.py _take_goal); remove this mark with the fix")
+def test_planner_survives_far_goals(router, procs):
+    pytest.importorskip("services.planner.service")
+    keys = RobotKeys("robot0")
+    with Bus(connect=[router]) as bus:
+        cmds = bus.inbox(keys.cmd_vel, maxsize=64)
+        procs.start("sim", "--scenario", "scn1b", "--connect", router, stdout=subprocess.DEVNULL)
+        planner = procs.start("planner", "--planner", "dwa", "--connect", router, stdout=subprocess.DEVNULL)
+        assert cmds.get(timeout=60) is not None
+        for x in (1e308, -1e9, 1e6):
+            bus.put(keys.goal, m.encode_goal(m.Goal(time.time(), x, 0.0)))
+            time.sleep(0.5)
+        time.sleep(1.0)
+        assert planner.poll() is None, "the planner died on a far goal"
+
+
+@pytest.mark.xfail(strict=True, reason="found by this suite: a transitions batch whose 'n' or 'dim' is inf raises "
+                   "OverflowError (not a ValueError) in services/trainer/wire.py decode_batch (int(m['n'])) and kills "
+                   "the trainer; remove this mark with the fix")
+def test_trainer_survives_fuzz_of_its_transitions_and_keeps_learning(router, procs, tmp_path):
+    wire = pytest.importorskip("services.trainer.wire")
+    import numpy as np
+    status_key = "rlnav/trainer/status"
+    with Bus(connect=[router]) as bus:
+        status = bus.inbox(status_key, maxsize=8)
+        trainer = procs.start("trainer", "--agent", "dqn", "--run-dir", str(tmp_path / "run"), "--episodes", "100000",
+                              "--threads", "1", "--connect", router, stdout=subprocess.DEVNULL)
+        worker = procs.start("worker", "--robot", "w1", "--connect", router, stdout=subprocess.DEVNULL)
+
+        def transitions(timeout=5.0):
+            s = latest(status, timeout)
+            return (s or {}).get("transitions", 0), s
+
+        end = time.monotonic() + 90
+        while transitions(1.0)[0] < 100 and time.monotonic() < end:
+            pass
+        n0, _ = transitions()
+        t0 = time.monotonic()
+        time.sleep(5.0)
+        status.drain()
+        n1, _ = transitions()
+        before = (n1 - n0) / (time.monotonic() - t0)
+        obs = np.zeros((4, 14), np.float32)
+        template = wire.encode_batch("w9", obs, np.zeros(4), np.zeros(4), obs, np.zeros(4), np.zeros(4), run_id=None,
+                                     episode=0, seed=0, first_step=0, model_version=0)
+        tfile = tmp_path / "transitions.bin"
+        tfile.write_bytes(template)
+        fz = start_fuzzer(procs, router, ["rlnav/trainer/transitions/w9", "rlnav/trainer/transitions/w1",
+                                          "rlnav/trainer/heartbeat/w9", "rlnav/trainer/control"],
+                          count=1500, seed=9, template=str(tfile))
+        status.drain()
+        n2, _ = transitions()
+        t1 = time.monotonic()
+        fz.wait(timeout=240)
+        status.drain()
+        n3, st = transitions()
+        during = (n3 - n2) / (time.monotonic() - t1)
+        assert trainer.poll() is None, "the trainer died under fuzz"
+        assert worker.poll() is None, "the worker died"
+        print(f"\nFUZZ trainer: 6000 payloads on transitions/heartbeat/control; transitions/s before {before:.0f}, "
+              f"during {during:.0f} (ratio {during / max(before, 1e-9):.2f}); trainer dropped {st.get('dropped')}")
+        assert st.get("dropped", 0) > 0
+        assert during >= 0.3 * before
