@@ -38,7 +38,7 @@ class EpisodeRecord(_Strict):
     robot: Name = "robot0"
     scenario: Name
     seed: Int64
-    reward: Finite
+    reward: Finite | None               # the trainer sends null for a non-finite reward
     length: Count
     outcome: Outcome
     epsilon: Finite | None = None
