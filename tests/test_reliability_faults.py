@@ -20,7 +20,7 @@ import pytest
 from conftest import free_port, wait_port
 from rlnav import fuzz
 from rlnav import messages as m
-from rlnav.bus import Bus
+from rlnav.bus import Bus, RobotKeys
 from rlnav.soak import children_of
 from test_reliability_fuzz import LockstepDriver
 
@@ -300,3 +300,73 @@ def test_dashboard_start_on_a_read_only_database_says_so_without_a_traceback(rou
         out = p.communicate(timeout=30)[0]
         assert p.returncode == 2 and "Traceback" not in out, out
         assert "read-only" in out.lower() or "readonly" in out.lower() or "unable to open" in out.lower(), out
+
+
+def test_planner_stops_the_robot_within_half_a_second_of_losing_the_sim_and_resumes(up_factory):
+    pytest.importorskip("services.planner.service")
+    up = up_factory("--no-train", "--planner", "dwa", "--scenarios", "scn1b")
+    keys = RobotKeys("robot0")
+    with Bus(connect=[up.ep]) as bus:
+        cmds = bus.inbox(keys.cmd_vel, maxsize=4096, keep_latest=False)
+
+        def moving(c: m.Twist) -> bool:
+            return abs(c.v) > 1e-3 or abs(c.w) > 1e-3
+
+        def wait_moving(timeout):
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                it = cmds.get(timeout=0.5)
+                if it and moving(m.decode_twist(it[1])):
+                    return True
+            return False
+
+        assert wait_moving(90), "the planner never drove robot0"
+        time.sleep(1.0)
+        cmds.drain()
+        old = up.kill9("sim")
+        t_kill = time.monotonic()
+        seen = []   # (seconds after the kill, moving)
+        while time.monotonic() - t_kill < 2.0:
+            it = cmds.get(timeout=0.2)
+            if it:
+                seen.append((time.monotonic() - t_kill, moving(m.decode_twist(it[1]))))
+        new = up.wait_child("sim", other_than=old)
+        # the commands until the new sim's first data: those of the sim's absence
+        first_zero = next((t for t, mv in seen if not mv), None)
+        stopped_at = max([t for t, mv in seen if mv and (first_zero is None or t < first_zero)], default=0.0)
+        zeros = [t for t, mv in seen if not mv]
+        t_back = time.monotonic()
+        resumed = wait_moving(60)
+        print(f"\nFAULT sim kill -9 under the planner: last moving cmd_vel {stopped_at:.2f} s after the kill, "
+              f"first zero {first_zero if first_zero is None else round(first_zero, 2)} s, {len(zeros)} zeros in 2 s; "
+              f"moving again {time.monotonic() - t_back:.1f} s after the new sim (pid {new}) started")
+        assert zeros, "the planner did not publish zeros after losing the sim"
+        # scans older than 0.5 s stop the robot at the next control tick (10 Hz): 0.5 s + one period at most
+        assert first_zero <= 0.6, f"the robot was still commanded to move {first_zero:.2f} s after losing the sim"
+        assert stopped_at <= 0.6
+        assert resumed, "the robot did not drive again when the sim came back"
+
+
+def test_planner_killed_the_base_stops_and_drives_again_when_it_returns(up_factory):
+    pytest.importorskip("services.planner.service")
+    up = up_factory("--no-train", "--planner", "dwa", "--scenarios", "scn1b")
+    keys = RobotKeys("robot0")
+    with Bus(connect=[up.ep]) as bus:
+        odoms = bus.inbox(keys.odom, maxsize=4096, keep_latest=False)
+
+        def speed_after(seconds):
+            odoms.drain()
+            time.sleep(seconds)
+            vs = [abs(m.decode_odom(p).v) for _, p in odoms.drain()]
+            return max(vs[-3:]) if vs else None
+
+        assert wait_for(lambda: (speed_after(0.5) or 0) > 0.05, 90), "robot0 never drove"
+        old = up.kill9("planner")
+        t0 = time.monotonic()
+        still = speed_after(1.0)   # the sim's watchdog stops the base 0.5 s after the last command
+        up.wait_child("planner", other_than=old)
+        again = wait_for(lambda: (speed_after(0.5) or 0) > 0.05, 60)
+        print(f"\nFAULT planner kill -9: base speed 1 s after the kill {still:.3f} m/s; driving again "
+              f"{time.monotonic() - t0:.1f} s after the kill")
+        assert still is not None and still < 0.05
+        assert again
