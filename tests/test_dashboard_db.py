@@ -59,7 +59,7 @@ def test_writer_commits_each_record_whole_or_not_at_all(tmp_path):
         w.call(lambda c: records.store_episode(c, rec(1, outcome="collision")))
         assert r.one("SELECT outcome FROM episodes WHERE episode=1")[0] == "collision"
         run = r.one("SELECT * FROM runs WHERE run_id='r'")
-        assert run["episodes"] == 2 and run["state"] == "running" and run["source"] == "trainer"
+        assert run["episodes"] == 0 and run["state"] == "running" and run["source"] == "trainer"
         st = records.RunStatus.model_validate({"run_id": "r", "agent": "dqn", "state": "finished", "episodes": 2,
                                                "updates": 7, "stamp": 200.0})
         w.call(lambda c: records.store_status(c, st))

@@ -131,8 +131,8 @@ def store_episode(conn: sqlite3.Connection, rec: EpisodeRecord) -> None:
     """A trainer episode; a run not announced yet is created as running (status may come later)."""
     _ensure_run(conn, rec.run_id, "trainer", rec.stamp)
     _insert_episode(conn, rec.run_id, rec.model_dump())
-    conn.execute("UPDATE runs SET stamp=MAX(stamp, ?), episodes=MAX(episodes, ? + 1) WHERE run_id=?",
-                 (rec.stamp, rec.episode, rec.run_id))
+    # `episodes` stays the trainer's own count (its status); the stored ones are counted on reading
+    conn.execute("UPDATE runs SET stamp=MAX(stamp, ?) WHERE run_id=?", (rec.stamp, rec.run_id))
 
 
 def store_status(conn: sqlite3.Connection, st: RunStatus) -> None:

@@ -167,7 +167,9 @@ class TrainIn(_In):
     agent: Literal["dqn", "qlearning"] = "dqn"
     episodes: int = Field(1000, ge=1, le=1_000_000)
     seed: int = Field(0, ge=0, le=2**31 - 1)
-    workers: int | None = Field(None, ge=1, le=16)
+    # At least one worker: `rlnav train` then runs the trainer service over our router, which publishes
+    # its episode records and status for the page (in one process it would not touch the bus).
+    workers: int = Field(1, ge=1, le=16)
 
 
 class JobOut(BaseModel):
