@@ -93,6 +93,10 @@ class Actor:
             self.env.set_scenario(load_scenario(name))
 
     def set_model(self, model: ModelFile, version: int = 0) -> None:
+        """Act with ``model`` from now on; refuses (ModelError) one that does not fit this environment."""
+        if model.encoding != self.env.cfg.encoding or len(model.actions) != self.env.n_actions \
+                or model.agent != self.cfg.agent:
+            raise ModelError("weights of another encoding, action set or agent than this worker's run")
         if model.agent == "dqn":
             self.qnet = model.qnet()
         else:
@@ -227,19 +231,22 @@ class Learner:
 
     # ------------------------------------------------------------ updates
 
-    def train(self, max_updates: int | None = None) -> int:
-        """The updates owed at the replay ratio (DQN: one per ``train_freq`` transitions once the buffer
-        holds ``learning_starts``; Q-learning: ``q_replay`` replayed ones per transition), at most
-        ``max_updates``; returns how many were done."""
-        if len(self.buffer) < max(self.cfg.learning_starts, self.cfg.batch_size, 1):
-            return 0
+    def owed(self) -> int:
+        """Updates owed at the replay ratio: DQN one per ``train_freq`` transitions once the buffer holds
+        ``learning_starts``; Q-learning ``q_replay`` replayed ones per transition."""
         if self._started_at is None:
+            if len(self.buffer) < max(self.cfg.learning_starts, self.cfg.batch_size, 1):
+                return 0
             self._started_at = self.transitions
-        if self.dqn is None:
-            n = self.cfg.q_replay * (self.transitions - self._started_at) - self._done
-        else:
-            n = (self.transitions - self._started_at) // self.cfg.train_freq - self._done
-        n = max(0, n if max_updates is None else min(n, max_updates))
+        since = self.transitions - self._started_at
+        n = self.cfg.q_replay * since if self.dqn is None else since // self.cfg.train_freq
+        return max(0, n - self._done)
+
+    def train(self, max_updates: int | None = None) -> int:
+        """Do the owed updates (at most ``max_updates``); returns how many were done."""
+        n = self.owed()
+        if max_updates is not None:
+            n = min(n, max_updates)
         for _ in range(n):
             if self.dqn is None:
                 self.qtable.update(self.buffer.sample(1))

@@ -37,16 +37,14 @@ TRANSITIONS_INBOX = 8192
 
 
 class TrainerNode:
-    def __init__(self, bus: Bus, cfg: TrainConfig, run_id: str, files: RunFiles, checkpoint_every: int = 1000,
-                 weights_every_s: float = 1.0, worker_timeout_s: float = 5.0, resume: bool = True, say=print):
+    """The trainer's loop on the bus around one :class:`TrainingRun` (made, and resumed, by the caller)."""
+
+    def __init__(self, bus: Bus, run: TrainingRun, checkpoint_every: int = 1000, weights_every_s: float = 1.0,
+                 worker_timeout_s: float = 5.0, max_lag: int = 1000, say=print):
         self.bus, self.say = bus, say
-        self.run = TrainingRun(cfg, run_id, files, publish=self._publish, say=say)
-        self.resumed = resume and self.run.resume()
-        if self.resumed:
-            L = self.run.learner
-            say(f"[rlnav] trainer: resumed run {self.run.run_id} from {files.ckpt_path} at episode {L.episodes}, "
-                f"{L.updates} updates", flush=True)
-        self.cfg = cfg
+        self.run = run
+        run.publish = self._publish
+        self.cfg = run.cfg
         self.checkpoint_every = checkpoint_every
         self.weights_every_s = weights_every_s
         self.worker_timeout_s = worker_timeout_s
@@ -57,6 +55,8 @@ class TrainerNode:
         self._status_at = self._weights_at = 0.0
         self._ckpt_at_updates = self.run.learner.updates
         self.dropped_batches = 0
+        self.max_lag = max_lag
+        self._accepting = True
 
     # ------------------------------------------------------------ outputs
 
@@ -77,6 +77,7 @@ class TrainerNode:
                 "episodes": L.episodes, "updates": L.updates, "transitions": L.transitions,
                 "dropped": L.dropped + self.dropped_batches + self.transitions.overflow,
                 "epsilon": L.epsilon(), "stage": self.run.stage_name, "weights_version": L.updates,
+                "accepting": self._accepting, "owed_updates": L.owed(),
                 "best": L.best, "solved": self.run.solved,
                 "workers": {r: {"transitions": w["transitions"], "episodes": w["episodes"],
                                 "alive": w["alive"], "seen_s_ago": round(now - w["seen"], 1)}
@@ -122,11 +123,9 @@ class TrainerNode:
                             bool(b["terminated"][i]), bool(b["ended"][i])):
                     w["transitions"] += 1
             n += b["n"]
-            if b["record"] is not None and self.state == "running":
+            if b["record"] is not None and self.state == "running" and not self.run.done():
                 w["episodes"] += 1
-                rec = {k: v for k, v in b["record"].items() if k not in ("run_id", "episode", "loss", "stamp")}
-                rec["robot"] = robot
-                self.run.episode_done(rec)
+                self.run.episode_done({**b["record"], "robot": robot})
         for _, payload in self.heartbeats.drain():
             try:
                 hb = unpack(payload)
@@ -147,14 +146,27 @@ class TrainerNode:
 
     # ------------------------------------------------------------ loop
 
+    def accepting(self) -> bool:
+        """False while the learner is more than ``max_lag`` updates behind: workers then wait, so the
+        replay ratio (and with it the sample efficiency) is the same as in one process."""
+        return self.run.learner.owed() <= self.max_lag
+
     def step(self) -> None:
         got = self.ingest()
         L = self.run.learner
-        did = L.train(max_updates=32)
+        did = 0
+        end = time.perf_counter() + 0.05          # train up to 50 ms between two looks at the inbox
+        while time.perf_counter() < end:
+            n = L.train(max_updates=16)
+            did += n
+            if n == 0:
+                break
         now = time.monotonic()
-        if now - self._weights_at >= self.weights_every_s and L.updates > 0 or self._weights_at == 0.0:
+        accepting = self.accepting()
+        if (now - self._weights_at >= self.weights_every_s and L.updates > 0) or self._weights_at == 0.0:
             self.publish_weights()
-        if now - self._status_at >= 1.0:
+        if now - self._status_at >= 1.0 or accepting != self._accepting:
+            self._accepting = accepting
             self.check_workers()
             self.publish_status()
         if L.updates - self._ckpt_at_updates >= self.checkpoint_every:
@@ -207,6 +219,8 @@ def add_arguments(p) -> None:
     p.add_argument("--weights-every", type=float, default=1.0, help="seconds between two weight publications")
     p.add_argument("--worker-timeout", type=float, default=5.0, help="seconds of silence before a worker is lost")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--max-lag", type=int, default=1000,
+                   help="updates the learner may fall behind the replay ratio before workers are asked to wait")
 
 
 def run(args) -> int:
@@ -220,13 +234,18 @@ def run(args) -> int:
     set_torch_threads(args.threads)
     stop = stop_on_signals()
     files = RunFiles(args.run_dir, args.out)
+    run = TrainingRun(cfg, new_run_id(cfg, args.config), files)
+    try:
+        if not args.fresh and run.resume():
+            L = run.learner
+            print(f"[rlnav] trainer: resumed run {run.run_id} from {files.ckpt_path} at episode {L.episodes}, "
+                  f"{L.updates} updates", flush=True)
+    except ModelError as e:
+        print(f"rlnav trainer: refused {e}", file=sys.stderr)
+        return 2
     with Bus.from_args(args) as bus:
-        try:
-            node = TrainerNode(bus, cfg, new_run_id(cfg, args.config), files, args.checkpoint_every,
-                               args.weights_every, args.worker_timeout, resume=not args.fresh)
-        except ModelError as e:
-            print(f"rlnav trainer: refused {e}", file=sys.stderr)
-            return 2
+        node = TrainerNode(bus, run, args.checkpoint_every, args.weights_every, args.worker_timeout,
+                           max_lag=args.max_lag)
         print(f"[rlnav] trainer {node.run.run_id}: {cfg.agent} ({args.config}), {cfg.episodes} episodes, "
               f"run dir {files.dir}", flush=True)
         try:
@@ -282,7 +301,7 @@ def train_with_workers(cfg: TrainConfig, run_id: str, run_dir: str, out: str | N
         files = RunFiles(run_dir, out)
         t0 = time.perf_counter()
         with Bus(connect=endpoints) as bus:
-            node = TrainerNode(bus, cfg, run_id, files, resume=False, say=say)
+            node = TrainerNode(bus, TrainingRun(cfg, run_id, files, say=say), say=say)
             bar = None
             if progress:
                 from tqdm import tqdm

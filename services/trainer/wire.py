@@ -59,10 +59,9 @@ def decode_batch(payload: bytes) -> dict:
     robot = m.get("robot")
     if not isinstance(robot, str) or not robot:
         raise DecodeError("transitions: missing robot")
-    try:
-        n, dim = int(m["n"]), int(m["dim"])
-    except (KeyError, TypeError, ValueError):
-        raise DecodeError("transitions: missing n or dim") from None
+    n, dim = m.get("n"), m.get("dim")
+    if not all(isinstance(x, int) and not isinstance(x, bool) for x in (n, dim)):
+        raise DecodeError(f"transitions: n and dim must be integers, got {n!r}, {dim!r}")
     if not (0 < n <= MAX_BATCH and 0 < dim <= 256):
         raise DecodeError(f"transitions: n={n}, dim={dim} out of range")
     out = {"robot": robot, "n": n, "dim": dim, "run_id": m.get("run_id"), "record": m.get("record"),
@@ -75,8 +74,41 @@ def decode_batch(payload: bytes) -> dict:
         out[key] = np.frombuffer(v, dtype=dtype)
     out["obs"] = out["obs"].reshape(n, dim)
     out["next_obs"] = out["next_obs"].reshape(n, dim)
-    if out["record"] is not None and not isinstance(out["record"], dict):
+    if out["record"] is not None:
+        out["record"] = clean_record(out["record"])
+    return out
+
+
+OUTCOMES = ("reached", "collision", "out_of_bounds", "timeout")
+MAX_STEPS = 100_000
+
+
+def _num_ok(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def clean_record(rec) -> dict:
+    """A worker's part of an episode record, checked field by field (DecodeError if anything is off)."""
+    if not isinstance(rec, dict):
         raise DecodeError("transitions: record is not a map")
+    out = {}
+    for key, ok in (("scenario", lambda v: isinstance(v, str) and len(v) <= 256),
+                    ("seed", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+                    ("reward", _num_ok), ("epsilon", _num_ok), ("time_s", _num_ok),
+                    ("length", lambda v: isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_STEPS),
+                    ("outcome", lambda v: v in OUTCOMES), ("greedy", lambda v: isinstance(v, bool))):
+        v = rec.get(key)
+        if not ok(v):
+            raise DecodeError(f"transitions: record field {key!r} is invalid ({v!r:.40})")
+        out[key] = v
+    traj, rewards = rec.get("trajectory", []), rec.get("rewards", [])
+    if not (isinstance(traj, list) and len(traj) <= MAX_STEPS + 1 and
+            all(isinstance(p, list) and len(p) == 4 and all(_num_ok(x) for x in p) for p in traj)):
+        raise DecodeError("transitions: record field 'trajectory' is not a list of [t, x, y, yaw]")
+    if not (isinstance(rewards, list) and len(rewards) <= MAX_STEPS and all(_num_ok(x) for x in rewards)):
+        raise DecodeError("transitions: record field 'rewards' is not a list of numbers")
+    reason = rec.get("reason")
+    out.update(trajectory=traj, rewards=rewards, reason=reason if isinstance(reason, str) and len(reason) < 64 else None)
     return out
 
 

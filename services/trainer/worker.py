@@ -53,12 +53,18 @@ class WorkerNode:
             try:
                 st = unpack(payload)
                 cfg = TrainConfig.from_dict(st["config"])
-            except (DecodeError, KeyError, TypeError, ValueError) as e:
+                if not isinstance(st.get("run_id"), str):
+                    raise DecodeError("status without a run_id")
+            except Exception as e:  # a status that is not a trainer's: never let it kill the worker
                 self.bus.count_drop(TrainerKeys.status, e)
                 continue
-            self.status, self.status_at = st, time.monotonic()
             if st.get("run_id") != self.run_id:
-                self._build(st["run_id"], cfg)
+                try:
+                    self._build(st["run_id"], cfg)
+                except Exception as e:   # a configuration this worker cannot build
+                    self.bus.count_drop(TrainerKeys.status, e)
+                    continue
+            self.status, self.status_at = st, time.monotonic()
         for _, payload in self.weights_box.drain():
             if self.actor is None:
                 continue
@@ -69,7 +75,7 @@ class WorkerNode:
                 continue
             try:
                 self.actor.set_model(m, int(m.metrics.get("version", 0)))
-            except (ModelError, ValueError) as e:
+            except (ModelError, ValueError, TypeError, KeyError) as e:   # e.g. weights of another run's shape
                 self.bus.count_drop(TrainerKeys.weights, e)
         now = time.monotonic()
         if now - self._hb_at >= 1.0:
@@ -95,8 +101,12 @@ class WorkerNode:
     def episode(self, stop) -> None:
         st = self.status
         scen = self.fixed_scenario or st.get("stage") or self.actor.cfg.curriculum[0]
-        self.actor.set_scenario(scen)
-        eps = float(st.get("epsilon", 1.0))
+        try:
+            self.actor.set_scenario(scen)
+        except (ValueError, OSError) as e:     # a stage this worker cannot load: stay on the current one
+            self.bus.count_drop(TrainerKeys.status, e)
+        eps = st.get("epsilon", 1.0)
+        eps = min(1.0, max(0.0, float(eps))) if isinstance(eps, (int, float)) and eps == eps else 1.0
         seed = self.seed + self.episodes
         pending = {"obs": [], "action": [], "reward": [], "next_obs": [], "terminated": [], "ended": []}
         first = [0]
@@ -121,6 +131,10 @@ class WorkerNode:
             if len(pending["obs"]) >= self.batch and not ended:
                 flush()
                 self.poll()     # weights and heartbeat between batches
+                while self.status is not None and self.status.get("accepting") is False and not stop.is_set() \
+                        and time.monotonic() - self.status_at < TRAINER_QUIET_S:
+                    stop.wait(0.01)   # the learner is behind: wait for it (the replay ratio holds)
+                    self.poll()
 
         ep = self.actor.run(seed, eps, on_step)
         rec = {k: v for k, v in ep.record.items() if k != "wall_s"}
