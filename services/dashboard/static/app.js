@@ -18,7 +18,7 @@ function toast(text) {
   clearTimeout(toast.timer); toast.timer = setTimeout(() => t.classList.remove("show"), 2500);
 }
 const fmt = (v, d = 2) => (v === null || v === undefined || !isFinite(v) ? "–" : Number(v).toFixed(d));
-const pm = (s) => (s && s.mean !== null ? `${fmt(s.mean)} ± ${fmt(s.std)}` : "–");
+const pm = (s) => (s && s.mean !== null ? `${fmt(s.mean)}±${fmt(s.std)}` : "–");
 const esc = (s) => String(s).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
 
 async function api(path, opts = {}) {
@@ -400,7 +400,7 @@ async function refreshEvaluations() {
   $("#eval-table tbody").innerHTML = paper.rows.map((p) => {
     const o = latest[p.scenario];
     const okCls = o ? (o.reached / o.n_runs >= p.reached / p.runs ? "better" : "worse") : "";
-    return `<tr data-scenario="${esc(p.scenario)}"><td>${esc(p.scenario)} <small style="color:#8b949e">${p.plan_length_m} m</small></td>
+    return `<tr data-scenario="${esc(p.scenario)}"><td title="global plan ${p.plan_length_m} m (Table 3)">${esc(p.scenario)}</td>
       <td>${p.reached}/${p.runs}</td><td>${pm(p.time_s)}</td><td>${pm(p.path_area_m2)}</td>
       <td class="${okCls}">${o ? `${o.reached}/${o.n_runs}` : "–"}</td>
       <td class="${o ? cmp(o.time_s, p.time_s, true) : ""}">${o ? pm(o.time_s) : "–"}</td>
