@@ -59,14 +59,14 @@ class TEBPlanner(LocalPlanner):
         "w_obstacle": 50.0,             # teb weight_obstacle
         "w_inflation": 0.1,             # teb weight_inflation
         "max_vel_x_backwards": 0.2,     # m/s, teb default 0.2 (capped by the profile)
-        "iterations": 6,                # LM iterations per cycle (teb: 4 outer x 5 inner, warm-started)
+        "iterations": 8,                # LM iterations per cycle (teb: 4 outer x 5 inner, warm-started)
         "homotopy": True,               # teb enable_homotopy_class_planning
         "max_classes": 4,               # teb max_number_classes
         "max_obstacles": 2,             # obstacles whose sides are explored (2^k seeds)
         "cluster_gap": 0.3,             # m between scan points of one obstacle
         "keypoint_offset": 0.3,         # m beyond an obstacle's side for a keypoint (+ radius)
-        "selection_hysteresis": 0.7,    # the current class's cost is scaled by this when choosing
-        "switching_blocking": 10,       # cycles (1 s at 10 Hz) a newly chosen class is kept if feasible
+        "selection_hysteresis": 0.5,    # the current class's cost is scaled by this when choosing
+        "switching_blocking": 20,       # cycles (2 s at 10 Hz) a newly chosen class is kept if feasible
         "obstacle_points": 100,         # scan points kept (0.1 m voxel filter, nearest first)
         "feasibility_poses": 5,         # teb feasibility_check_no_poses
         "shadow_depth": 0.5,            # m: unseen space right behind a return counts as occupied
@@ -290,6 +290,7 @@ class TEBPlanner(LocalPlanner):
         for sig, sd in cands:
             band = self._init_band(sd, yaw, goal[2])
             poses, dT, cost = self._optimise(band, start, goal, velocity[0], velocity[1], obst)
+            sig = self._signature(resample_polyline(poses[:, :2], 0.1), a, u, nrm, relevant)   # where it ended up
             if not self._feasible(poses, raw):
                 cost = math.inf
             if sig == self.prev_sig:

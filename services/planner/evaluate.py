@@ -1,0 +1,371 @@
+"""``rlnav eval``: N seeded runs of one planner on one scenario, sim and planner as separate processes.
+
+It starts a private Zenoh router on a free loopback port (unless ``--connect``), then ``rlnav planner
+--lockstep`` and ``rlnav sim --lockstep --runs N --seed S``, and collects each run's ``record`` from the
+sim's episode ``outcome`` events: the sim is the referee. It writes the evaluation JSON of DESIGN.md
+atomically, prints a table in the form of the paper's Table 3 (successes out of N, time and area
+mean +- std over the reached runs, plus path length, minimum clearance and collisions) and publishes
+the JSON on ``rlnav/eval/results``.
+
+``rlnav eval --paper`` runs the paper's six rows (1a, 1b, 1c, 2, 3, 4; Table 2) for all four planners
+and writes a Markdown table and one trajectory picture per row and planner (figs. 6-10 of the paper).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from rlnav import messages as msg
+from rlnav.bus import EVAL_RESULTS, Bus, RobotKeys, add_bus_args
+from rlnav.metrics import mean_std
+from rlnav.runtime import atomic_write
+from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario
+from services.planner.core import PLUGINS
+
+REPO = Path(__file__).resolve().parents[2]
+RLNAV = [sys.executable, "-m", "rlnav.cli"]
+PAPER_ROWS = ["scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4"]
+PAPER_PLANNERS = ["dqn", "qlearning", "dwa", "teb"]
+# The paper's Table 3 (DQN; TEB and DWA failed where the box blocks the path, Sect. 5).
+PAPER_TABLE3 = {
+    "scn1a": {"plan_m": 5.9, "success": 0, "time": None, "area": None},
+    "scn1b": {"plan_m": 7.9, "success": 4, "time": (33.59, 3.47), "area": (12.03, 1.12)},
+    "scn1c": {"plan_m": 14.9, "success": 5, "time": (57.39, 1.49), "area": (14.18, 1.88)},
+    "scn2": {"plan_m": 7.9, "success": 4, "time": (38.88, 11.04), "area": (13.07, 16.86)},
+    "scn3": {"plan_m": 13.9, "success": 5, "time": (49.23, 0.96), "area": (22.02, 5.17)},
+    "scn4": {"plan_m": 13.9, "success": 5, "time": (49.34, 0.93), "area": (20.58, 3.59)},
+}
+
+
+class EvalError(RuntimeError):
+    pass
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait_port(port: int, proc: subprocess.Popen, timeout: float = 15.0) -> None:
+    end = time.time() + timeout
+    while time.time() < end:
+        if proc.poll() is not None:
+            raise EvalError(f"the router exited with code {proc.returncode}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise EvalError(f"the router does not listen on port {port}")
+
+
+class Children:
+    """Child processes, each in its own process group, all stopped at the end."""
+
+    def __init__(self, log_dir: Path | None = None):
+        self.procs: list[tuple[str, subprocess.Popen]] = []
+        self.log_dir = log_dir
+
+    def start(self, name: str, *args) -> subprocess.Popen:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        out = open(self.log_dir / f"{name}.log", "w") if self.log_dir else subprocess.DEVNULL
+        p = subprocess.Popen([*RLNAV, *args], cwd=REPO, env=env, start_new_session=True,
+                             stdout=out, stderr=subprocess.STDOUT)
+        self.procs.append((name, p))
+        return p
+
+    def check(self) -> None:
+        for name, p in self.procs:
+            if p.poll() is not None and p.returncode != 0:
+                raise EvalError(f"{name} exited with code {p.returncode}"
+                                + (f" (log: {self.log_dir / (name + '.log')})" if self.log_dir else ""))
+
+    def stop(self) -> None:
+        for _, p in reversed(self.procs):
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        for _, p in self.procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        self.procs.clear()
+
+
+def summarise(runs: list[dict]) -> dict:
+    reached = [r for r in runs if r["outcome"] == "reached"]
+    outcomes = {o: sum(r["outcome"] == o for r in runs) for o in msg.OUTCOMES}
+    return {
+        "runs": len(runs), "successes": len(reached), "outcomes": outcomes, "collisions": outcomes["collision"],
+        "time_s": mean_std(r["time_s"] for r in reached),
+        "path_area_m2": mean_std(r["path_area_m2"] for r in reached),
+        "path_length_m": mean_std(r["path_length_m"] for r in reached),
+        "min_clearance_m": min((r["min_clearance_m"] for r in runs), default=None),
+        "max_lateral_error_m": mean_std(r["max_lateral_error_m"] for r in runs),
+    }
+
+
+def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | None = None, seed: int = 0,
+             connect: list[str] | None = None, robot: str = "robot0", replan: bool = False,
+             profile: str = "burger_sim", log_dir: Path | None = None, quiet: bool = False,
+             router: str | None = None) -> dict:
+    """Run the evaluation; returns the evaluation JSON as a dict."""
+    sc = load_scenario(scenario)
+    if planner not in PLUGINS:
+        raise EvalError(f"unknown planner {planner!r}; known: {', '.join(PLUGINS)}")
+    n = int(runs if runs is not None else sc.runs)
+    if n < 1:
+        raise EvalError("--runs must be at least 1")
+    scen_arg = str(sc.path or scenario)
+    kids = Children(log_dir)
+    try:
+        if connect:
+            endpoints = list(connect)
+        elif router:
+            endpoints = [router]
+        else:
+            port = free_port()
+            ep = f"tcp/127.0.0.1:{port}"
+            _wait_port(port, kids.start("router", "router", "--listen", ep))
+            endpoints = [ep]
+        with Bus(connect=endpoints) as bus:
+            episodes = bus.inbox(RobotKeys(robot).episode, maxsize=256, keep_latest=False)
+            common = ["--connect", endpoints[0], "--robot", robot]
+            pargs = ["planner", "--planner", planner, "--lockstep", "--profile", profile, *common]
+            if model:
+                pargs += ["--model", str(model)]
+            if replan:
+                pargs.append("--replan")
+            kids.start("planner", *pargs)
+            time.sleep(0.5)    # let the planner subscribe before the first scan
+            kids.start("sim", "sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n), "--seed", str(seed),
+                       "--profile", profile, *common)
+            steps = sc.time_limit / 0.1
+            budget = 30.0 + steps * 0.3          # wall seconds per run at worst (TEB on a busy machine)
+            records: list[dict] = []
+            deadline = time.monotonic() + budget
+            while len(records) < n:
+                if time.monotonic() > deadline:
+                    raise EvalError(f"run {len(records)} of {sc.name} with {planner} took over {budget:.0f} s of wall time")
+                kids.check()
+                item = episodes.get(timeout=0.5)
+                if item is None:
+                    continue
+                try:
+                    e = msg.decode_episode(item[1])
+                except msg.DecodeError as err:
+                    bus.count_drop(item[0], err)
+                    continue
+                if e.event != "outcome" or "record" not in e.extra:
+                    continue
+                rec = dict(e.extra["record"])
+                rec["run"] = e.run
+                records.append(rec)
+                deadline = time.monotonic() + budget
+                if not quiet:
+                    t = f"{rec['time_s']:.1f} s" if rec.get("time_s") is not None else "-"
+                    print(f"  {sc.name} {planner} run {e.run} seed {rec['seed']}: {rec['outcome']:<13} {t:>8}  "
+                          f"area {rec['path_area_m2']:.2f} m2  clearance {rec['min_clearance_m']:.3f} m", flush=True)
+            result = {"scenario": sc.name, "scenario_file": scen_arg, "planner": planner,
+                      "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in ("dqn", "qlearning") else None),
+                      "seed": seed, "replan": replan, "profile": profile,
+                      "runs": sorted(records, key=lambda r: r["run"]), "summary": summarise(records)}
+            bus.put(EVAL_RESULTS, json.dumps(result).encode())
+            return result
+    finally:
+        kids.stop()
+
+
+# ---------------------------------------------------------------- output
+
+
+def _pm(ms: dict | None, nd: int = 2) -> str:
+    if not ms or ms.get("mean") is None:
+        return "–"
+    return f"{ms['mean']:.{nd}f} ± {ms['std']:.{nd}f}"
+
+
+def table_rows(results: list[dict]) -> list[list[str]]:
+    rows = []
+    for r in results:
+        s = r["summary"]
+        mc = s["min_clearance_m"]
+        rows.append([r["scenario"], r["planner"], f"{s['successes']}/{s['runs']}", _pm(s["time_s"]),
+                     _pm(s["path_area_m2"]), _pm(s["path_length_m"]),
+                     f"{mc:.3f}" if mc is not None else "–", str(s["collisions"])])
+    return rows
+
+
+HEADER = ["scenario", "planner", "successes", "time (s)", "area (m²)", "path length (m)", "min clearance (m)",
+          "collisions"]
+
+
+def format_table(results: list[dict]) -> str:
+    rows = [HEADER] + table_rows(results)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(HEADER))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows)
+
+
+def markdown_table(results: list[dict]) -> str:
+    head = HEADER + ["paper DQN (Table 3): successes, time, area"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r, row in zip(results, table_rows(results)):
+        p = PAPER_TABLE3.get(r["scenario"])
+        paper = "–"
+        if p and r["planner"] == "dqn":
+            t = f"{p['time'][0]} ± {p['time'][1]}" if p["time"] else "–"
+            a = f"{p['area'][0]} ± {p['area'][1]}" if p["area"] else "–"
+            paper = f"{p['success']}/5, {t} s, {a} m²"
+        elif p and r["planner"] in ("dwa", "teb"):
+            paper = {"scn2": "TEB 25.9 ± 1.1 s, 1.71 m²; DWA 25.13 ± 5.0 s, 1.41 m², hit by the box"}.get(
+                r["scenario"], "0/5 (the box blocks the path)" if r["scenario"] != "scn1a" else "–")
+        out.append("| " + " | ".join(row + [paper]) + " |")
+    return "\n".join(out)
+
+
+def plot_result(result: dict, path: Path) -> None:
+    """Global path, executed paths and the boxes over time (the paper's figs. 6-10)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(8, 4.8))
+    runs = result["runs"]
+    tmax = max((r["trajectory"][-1][0] for r in runs if r["trajectory"]), default=1.0) or 1.0
+    cmap = plt.get_cmap("Reds")
+    if runs:
+        for ob in runs[0]["obstacles"]:
+            sx, sy = ob["size"][:2]
+            track = ob["track"]
+            step = max(1, len(track) // 25)
+            for t, x, y in track[::step] + [track[-1]]:
+                ax.add_patch(Rectangle((x - sx / 2, y - sy / 2), sx, sy, fill=False, lw=0.8,
+                                       ec=cmap(0.25 + 0.75 * t / tmax), alpha=0.8))
+        plan = runs[0]["planned_path"]
+        ax.plot([p[0] for p in plan], [p[1] for p in plan], "b-", lw=2, label="global path")
+        for g in runs[0]["goals"]:
+            ax.plot(g[0], g[1], "b*", ms=14)
+    colours = {"reached": "green", "collision": "red", "timeout": "orange", "out_of_bounds": "purple"}
+    seen = set()
+    for r in runs:
+        tr = r["trajectory"]
+        lab = r["outcome"] if r["outcome"] not in seen else None
+        seen.add(r["outcome"])
+        ax.plot([p[1] for p in tr], [p[2] for p in tr], "-", color=colours.get(r["outcome"], "k"), lw=1.2,
+                alpha=0.8, label=lab)
+        ax.plot(tr[-1][1], tr[-1][2], "o", color=colours.get(r["outcome"], "k"), ms=4)
+    s = result["summary"]
+    ax.set_title(f"{result['scenario']} · {result['planner']} · {s['successes']}/{s['runs']} reached "
+                 f"(boxes: light = early, dark = late)", fontsize=10)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    import io
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    atomic_write(path, buf.getvalue())
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def add_arguments(p) -> None:
+    add_bus_args(p)
+    p.add_argument("--scenario", help="scenario file (or a shipped name such as scn1b)")
+    p.add_argument("--planner", choices=list(PLUGINS), help="local planner plugin")
+    p.add_argument("--model", default=None, help="model file for dqn/qlearning")
+    p.add_argument("--runs", type=int, default=None, help="number of runs (default: the scenario's)")
+    p.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i")
+    p.add_argument("--json", default=None, metavar="OUT", help="write the evaluation JSON here")
+    p.add_argument("--profile", default="burger_sim", help="robot profile")
+    p.add_argument("--replan", action="store_true", help="turn the planner's global replanning on")
+    p.add_argument("--paper", action="store_true", help="all six rows of the paper for all four planners")
+    p.add_argument("--planners", default=",".join(PAPER_PLANNERS), help="with --paper: which planners")
+    p.add_argument("--rows", default=",".join(PAPER_ROWS), help="with --paper: which scenarios")
+    p.add_argument("--out", default="docs/results", help="with --paper: folder for the table, JSON and pictures")
+    p.add_argument("--logs", default=None, help="folder for the child processes' logs")
+
+
+def run(args) -> int:
+    logs = Path(args.logs) if args.logs else None
+    if logs:
+        logs.mkdir(parents=True, exist_ok=True)
+    if args.paper:
+        return run_paper(args, logs)
+    if not args.scenario or not args.planner:
+        print("rlnav eval: --scenario and --planner are needed (or --paper)", file=sys.stderr)
+        return 2
+    try:
+        result = evaluate(args.scenario, args.planner, args.model, args.runs, args.seed, args.connect,
+                          args.robot, args.replan, args.profile, logs)
+    except (EvalError, ScenarioError, ValueError, OSError) as e:
+        print(f"rlnav eval: {e}", file=sys.stderr)
+        return 1
+    if args.json:
+        atomic_write(args.json, json.dumps(result, indent=1))
+    print(format_table([result]))
+    return 0
+
+
+def run_paper(args, logs) -> int:
+    out = Path(args.out)
+    rows = [r for r in args.rows.split(",") if r]
+    planners = [p for p in args.planners.split(",") if p]
+    bad = [r for r in rows if r not in PAPER_SCENARIOS] + [p for p in planners if p not in PLUGINS]
+    if bad:
+        print(f"rlnav eval --paper: unknown row(s) or planner(s) {bad}", file=sys.stderr)
+        return 2
+    results, missing = [], []
+    kids = Children(logs)
+    try:
+        port = free_port()
+        ep = f"tcp/127.0.0.1:{port}"
+        _wait_port(port, kids.start("router", "router", "--listen", ep))
+        for planner in planners:
+            model = args.model if planner in ("dqn", "qlearning") and args.model else None
+            if planner in ("dqn", "qlearning") and model is None and not (REPO / "models" / f"{planner}_default.rlnav").exists():
+                missing.append(planner)
+                print(f"rlnav eval --paper: skipping {planner}: no models/{planner}_default.rlnav", flush=True)
+                continue
+            for row in rows:
+                t0 = time.time()
+                try:
+                    r = evaluate(row, planner, model, args.runs, args.seed, router=ep, robot=f"eval_{planner}_{row}",
+                                 replan=args.replan, profile=args.profile, log_dir=logs)
+                except EvalError as e:
+                    print(f"rlnav eval --paper: {row} {planner}: {e}", file=sys.stderr)
+                    continue
+                results.append(r)
+                atomic_write(out / "json" / f"{row}_{planner}.json", json.dumps(r))
+                plot_result(r, out / f"{row}_{planner}.png")
+                print(f"{row} {planner}: {r['summary']['successes']}/{r['summary']['runs']} "
+                      f"({time.time() - t0:.0f} s wall)", flush=True)
+    finally:
+        kids.stop()
+    order = {p: i for i, p in enumerate(planners)}
+    results.sort(key=lambda r: (rows.index(r["scenario"]), order[r["planner"]]))
+    cmd = "rlnav eval --paper" + (f" --runs {args.runs}" if args.runs else "") + f" --seed {args.seed}" + \
+          (" --replan" if args.replan else "")
+    md = f"Command: `{cmd}`\n\n" + markdown_table(results) + "\n"
+    if missing:
+        md += f"\nNot run (no model): {', '.join(missing)}\n"
+    atomic_write(out / "results.md", md)
+    print(format_table(results))
+    return 0

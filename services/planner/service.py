@@ -1,0 +1,269 @@
+"""``rlnav planner``: the local planner server on the bus (Nav2's controller server, over Zenoh).
+
+Subscribes to ``scan``, ``odom``, ``plan``, ``goal``, ``episode`` and ``estop`` of ``rlnav/<robot>/``
+and to the trainer's weights; publishes ``cmd_vel`` and ``planner/state``. It does not know whether a
+simulator or a hardware bridge is on the other side. The logic is :class:`PlannerCore`; this file
+only moves messages.
+
+- Real time: a command at the control rate, always (zeros with nothing to do, stale data, arrived).
+  The age of scan and odom is measured on this machine's clock from their arrival.
+- ``--lockstep``: one command per new scan (a repeated scan, which the sim sends while it waits for
+  a command, is answered again), ages on the sim's clock (the stamps).
+- A goal that lies on the current plan just says where the plan's next goal is; any other goal is a
+  bare goal, planned for from the robot's pose by ``services.sim.global_planner``.
+- ``--replan``: global replanning around what the scan sees, every ``--replan-period`` seconds (off
+  by default, as in the paper: the box is not in the map).
+- ``rlnav/<robot>/estop``: msgpack ``{"stop": bool}``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+
+from rlnav import messages as msg
+from rlnav.bus import Bus, RobotKeys, TrainerKeys, add_bus_args
+from rlnav.geometry import closest_point_on_path
+from rlnav.profile import PROFILES, get_profile
+from rlnav.runtime import stop_on_signals
+from services.planner.core import PLUGINS, PlannerCore, scan_points_world
+from services.sim import global_planner
+
+STATE_PERIOD_S = 0.5          # planner/state at 2 Hz
+LOCKSTEP_REPEAT_S = 0.4       # answer a repeated scan (same stamp) after this much wall time
+
+
+def replan_around(plan_kind: str, pose, goal, points: np.ndarray, radius: float, margin: float = 0.15):
+    """A global plan from ``pose`` to ``goal`` on a grid where the scanned points are obstacles."""
+    lo = np.minimum(pose[:2], goal) - 4.0
+    hi = np.maximum(pose[:2], goal) + 4.0
+    grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], radius, resolution=0.1)
+    if len(points):
+        X, Y = np.meshgrid(lo[0] + (np.arange(grid.nx) + 0.5) * grid.res,
+                           lo[1] + (np.arange(grid.ny) + 0.5) * grid.res, indexing="ij")
+        for px, py in points[:: max(1, len(points) // 200)]:
+            grid.occ |= (X - px) ** 2 + (Y - py) ** 2 <= (radius + margin) ** 2
+    pts = global_planner.astar(grid, pose[:2], goal)
+    from rlnav.geometry import resample_polyline
+    return resample_polyline(pts, global_planner.SPACING)
+
+
+class PlannerNode:
+    def __init__(self, bus: Bus, core: PlannerCore, robot: str, lockstep: bool, rate: float,
+                 replan: bool = False, replan_period: float = 1.0):
+        self.bus, self.core, self.keys = bus, core, RobotKeys(robot)
+        self.lockstep, self.period = lockstep, 1.0 / rate
+        self.replan, self.replan_period = replan, replan_period
+        self.scan = self.odom = None
+        self.scan_rx = self.odom_rx = -math.inf      # monotonic arrival times
+        self.answered: tuple[float, float] | None = None   # (scan stamp, wall time answered)
+        self.goal = None
+        self.sim_plan = None
+        self.last_replan = -math.inf
+        self.weights_loaded = self.weights_refused = 0
+        self.last_state = -math.inf
+        self.cmds = 0
+        k = self.keys
+        self.boxes = {name: bus.inbox(key, maxsize=n) for name, key, n in (
+            ("plan", k.plan, 4), ("goal", k.goal, 4), ("odom", k.odom, 8), ("scan", k.scan, 8),
+            ("episode", k.episode, 16), ("estop", k.estop, 8), ("weights", TrainerKeys.weights, 2))}
+
+    # ------------------------------------------------------------ inputs
+
+    def _decode(self, name, key, payload, fn):
+        try:
+            return fn(payload)
+        except ValueError as e:
+            self.bus.count_drop(key, e)
+            return None
+
+    def poll(self, first_scan=None) -> bool:
+        """Take in everything queued (plans before goals before odom before scans); True on a new scan."""
+        b = self.boxes
+        for key, payload in b["estop"].drain():
+            m = self._decode("estop", key, payload, msg.unpack)
+            if m is not None:
+                if not isinstance(m.get("stop"), bool):
+                    self.bus.count_drop(key, ValueError("estop needs a boolean 'stop'"))
+                else:
+                    self.core.set_estop(m["stop"])
+        for key, payload in b["weights"].drain():
+            try:
+                self.core.load_model(payload)
+                self.weights_loaded += 1
+                print(f"[rlnav] planner: new weights loaded ({len(payload)} bytes)", flush=True)
+            except ValueError as e:
+                self.weights_refused += 1
+                self.bus.count_drop(key, e)
+        for key, payload in b["episode"].drain():
+            e = self._decode("episode", key, payload, msg.decode_episode)
+            if e is not None and e.event == "start":
+                self.sim_plan = None           # the next plan is the new run's
+        for key, payload in b["plan"].drain():
+            p = self._decode("plan", key, payload, msg.decode_path)
+            if p is not None:
+                self._take_plan(p.points)
+        for key, payload in b["goal"].drain():
+            g = self._decode("goal", key, payload, msg.decode_goal)
+            if g is not None:
+                self._take_goal((g.x, g.y))
+        for key, payload in b["odom"].drain():
+            o = self._decode("odom", key, payload, msg.decode_odom)
+            if o is not None:
+                self.odom, self.odom_rx = o, time.monotonic()
+        new_scan = False
+        for key, payload in ([first_scan] if first_scan else []) + b["scan"].drain():
+            s = self._decode("scan", key, payload, msg.decode_scan)
+            if s is not None:
+                self.scan, self.scan_rx, new_scan = s, time.monotonic(), True
+        return new_scan
+
+    def _take_plan(self, points) -> None:
+        if self.sim_plan is not None and len(points) == len(self.sim_plan) and np.allclose(points, self.sim_plan):
+            return                              # the 1 Hz republication of the same plan
+        self.sim_plan = np.asarray(points, dtype=float)
+        self.goal = None
+        self.core.set_plan(self.sim_plan, [tuple(self.sim_plan[-1])])
+
+    def _take_goal(self, goal) -> None:
+        if self.goal is not None and np.allclose(goal, self.goal):
+            return
+        self.goal = tuple(goal)
+        plan = self.sim_plan
+        if plan is not None and closest_point_on_path(plan, goal)[0] <= self.core.p.goal_tolerance:
+            goals = [self.goal] + ([tuple(plan[-1])] if np.hypot(*(plan[-1] - goal)) > 1e-6 else [])
+            self.core.set_plan(plan, goals)      # the sim's next goal along its plan
+            return
+        if self.odom is None:
+            self.goal = None                     # plan once we know where we are
+            return
+        start = (self.odom.x, self.odom.y)
+        bounds = (tuple(np.minimum(start, goal) - 3.0), tuple(np.maximum(start, goal) + 3.0))
+        plan = global_planner.plan("navfn", bounds, [], [start, goal], inflation=self.core.profile.radius)
+        self.sim_plan = plan
+        self.core.set_plan(plan, [self.goal])
+
+    # ------------------------------------------------------------ output
+
+    def decide(self) -> tuple[float, float, str]:
+        o, s = self.odom, self.scan
+        if o is None or s is None:
+            return self.core.compute(0.0, None, (0.0, 0.0), None)
+        pose, vel = (o.x, o.y, o.yaw), (o.v, o.w)
+        if self.lockstep:
+            now = max(o.stamp, s.stamp)
+            self._maybe_replan(now, pose)
+            return self.core.compute(now, pose, vel, s, scan_stamp=s.stamp, odom_stamp=o.stamp)
+        now = time.monotonic()
+        self._maybe_replan(now, pose)
+        return self.core.compute(now, pose, vel, s, scan_stamp=self.scan_rx, odom_stamp=self.odom_rx)
+
+    def _maybe_replan(self, now, pose) -> None:
+        if not self.replan or self.core.plan is None or now - self.last_replan < self.replan_period:
+            return
+        self.last_replan = now
+        goal = np.asarray(self.core.goals[-1])
+        try:
+            plan = replan_around("navfn", pose, goal, scan_points_world(self.scan, pose), self.core.profile.radius)
+        except global_planner.NoPathError:
+            return
+        goals = self.core.goals[self.core.goal_checker.index:]
+        self.core.plan = plan
+        self.core.plugin.set_plan(plan, goals)
+
+    def publish(self, v: float, w: float) -> None:
+        self.bus.put(self.keys.cmd_vel, msg.encode_twist(msg.Twist(v, w)))
+        self.cmds += 1
+
+    def publish_state(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self.last_state < STATE_PERIOD_S:
+            return
+        self.last_state = now
+        c = self.core
+        self.bus.put(self.keys.planner_state, msg.pack({
+            "plugin": c.plugin_name, "status": c.status, "cmd": list(c.last_cmd), "estop": c.estop,
+            "dropped": dict(self.bus.dropped), "plugin_errors": c.plugin_errors, "last_error": c.last_error,
+            "recoveries": c.recovery.count, "weights_loaded": self.weights_loaded,
+            "weights_refused": self.weights_refused, "commands": self.cmds,
+            "lockstep": self.lockstep, "replan": self.replan, "stamp": time.time()}))
+
+    # ------------------------------------------------------------ loops
+
+    def run(self, stop) -> None:
+        if self.lockstep:
+            self.run_lockstep(stop)
+        else:
+            self.run_realtime(stop)
+
+    def run_lockstep(self, stop) -> None:
+        while not stop.is_set():
+            item = self.boxes["scan"].get(timeout=0.02)
+            if self.poll(item) and self.scan is not None and self.odom is not None:
+                st = self.scan.stamp
+                end = time.monotonic() + 0.05
+                while self.odom.stamp < st and time.monotonic() < end:   # its odom is on the way
+                    item = self.boxes["odom"].get(timeout=0.005)
+                    if item is not None:
+                        o = self._decode("odom", item[0], item[1], msg.decode_odom)
+                        if o is not None:
+                            self.odom, self.odom_rx = o, time.monotonic()
+                if self.answered is None or st != self.answered[0] or \
+                        time.monotonic() - self.answered[1] >= LOCKSTEP_REPEAT_S:
+                    v, w, _ = self.decide()
+                    self.publish(v, w)
+                    self.answered = (st, time.monotonic())
+            self.publish_state()
+
+    def run_realtime(self, stop) -> None:
+        next_tick = time.monotonic()
+        while not stop.is_set():
+            self.poll()
+            v, w, _ = self.decide()
+            self.publish(v, w)
+            self.publish_state()
+            next_tick += self.period
+            delay = next_tick - time.monotonic()
+            if delay > 0:
+                stop.wait(delay)
+            else:
+                next_tick = time.monotonic()
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def add_arguments(p) -> None:
+    add_bus_args(p)
+    p.add_argument("--planner", required=True, help=f"local planner plugin: {', '.join(PLUGINS)}")
+    p.add_argument("--model", default=None, help="model file for dqn/qlearning (default models/<agent>_default.rlnav)")
+    p.add_argument("--profile", default="burger_sim", choices=sorted(PROFILES), help="robot profile")
+    p.add_argument("--lockstep", action="store_true", help="answer each new scan once (sim's clock)")
+    p.add_argument("--rate", type=float, default=10.0, help="control rate in Hz (real time)")
+    p.add_argument("--replan", action="store_true", help="global replanning around scanned obstacles (off by default)")
+    p.add_argument("--replan-period", type=float, default=1.0, help="seconds between replans with --replan")
+    p.add_argument("--no-smoother", action="store_true", help="turn the velocity smoother off")
+
+
+def run(args) -> int:
+    if args.rate <= 0 or not math.isfinite(args.rate):
+        print("rlnav planner: --rate must be positive", file=sys.stderr)
+        return 2
+    try:
+        core = PlannerCore(args.planner, get_profile(args.profile), model=args.model,
+                           core_params={"control_period": 1.0 / args.rate, "smoother": not args.no_smoother})
+    except (ValueError, OSError) as e:
+        print(f"rlnav planner: {e}", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    with Bus.from_args(args) as bus:
+        node = PlannerNode(bus, core, args.robot, args.lockstep, args.rate, args.replan, args.replan_period)
+        print(f"[rlnav] planner {args.planner} robot={args.robot} "
+              f"{'lockstep' if args.lockstep else f'{args.rate:g} Hz'} replan={'on' if args.replan else 'off'}",
+              flush=True)
+        node.run(stop)
+        node.publish(0.0, 0.0)        # leave the robot stopped
+    return 0
