@@ -13,6 +13,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "loop": ("services.sim.bench", "lockstep loop over Zenoh (peer to peer, through the router) and real-time latency"),
     "train": ("services.trainer.bench", "sample efficiency, SB3 comparison, trainer throughput"),
     "planner": ("services.planner.bench", "decision time per plugin and scan-to-cmd_vel latency"),
+    "dashboard": ("services.dashboard.bench", "dashboard ingest rate and read latency"),
     "soak": ("rlnav.soak", "rlnav up with sim workers for M minutes: memory, episode rate, drops"),
 }
 

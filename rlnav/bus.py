@@ -172,7 +172,7 @@ class Bus:
 
     def __init__(self, connect=(), listen=(), mode: str = "client", config_file: str | None = None):
         self.session = zenoh.open(make_config(connect, listen, mode, config_file))
-        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._pubs: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._subs: list = []
         self._threads: list[threading.Thread] = []
         self.dropped: collections.Counter = collections.Counter()
@@ -183,11 +183,15 @@ class Bus:
         return cls(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode,
                    config_file=getattr(args, "zenoh_config", None))
 
-    def put(self, key: str, payload: bytes) -> None:
-        pub = self._pubs.get(key)
+    def put(self, key: str, payload: bytes, reliable: bool = False) -> None:
+        """Publish on ``key``. Streams (scan, odom, cmd_vel) drop a sample rather than queue behind a
+        slow link (``CongestionControl.DROP``, express); ``reliable`` records that must not be lost
+        (episode events and records, status, evaluation results, weights) block instead."""
+        pub = self._pubs.get((key, reliable))
         if pub is None:
-            pub = self._pubs[key] = self.session.declare_publisher(
-                key, express=True, congestion_control=zenoh.CongestionControl.DROP)
+            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+            pub = self._pubs[(key, reliable)] = self.session.declare_publisher(
+                key, express=not reliable, congestion_control=cc)
         pub.put(payload)
 
     def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False) -> Inbox:

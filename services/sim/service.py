@@ -95,15 +95,16 @@ class SimNode:
         if time.monotonic() - self._last_plan_pub >= REPUBLISH_S:
             self.publish_plan_goal()
             self.bus.put(f"rlnav/{self.robot}/sim/status",
-                         msg.pack({"dropped": dict(self.bus.dropped), "steps": self.steps,
-                                   "run": self.run_index, "lockstep": self.lockstep}))
+                         msg.pack({"dropped": dict(self.bus.dropped), "steps": self.steps, "run": self.run_index,
+                                   "lockstep": self.lockstep, "scenario": self.world.scenario.name}),
+                         reliable=True)
 
     def episode(self, event: str, **extra) -> None:
         w = self.world
         e = Episode(event=event, robot=self.robot, run=self.run_index, seed=w.seed,
                     scenario=w.scenario.name, stamp=self.stamp(), outcome=w.outcome if event == "outcome" else None,
                     time_s=w.t if event == "outcome" else None, extra=extra)
-        self.bus.put(self.keys.episode, msg.encode_episode(e))
+        self.bus.put(self.keys.episode, msg.encode_episode(e), reliable=True)
 
     # ------------------------------------------------------------ runs
 
