@@ -8,6 +8,7 @@ where no planner runs, so it measures the system's recovery and not a policy's.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import sqlite3
@@ -370,3 +371,102 @@ def test_planner_killed_the_base_stops_and_drives_again_when_it_returns(up_facto
               f"{time.monotonic() - t0:.1f} s after the kill")
         assert still is not None and still < 0.05
         assert again
+
+
+# ---------------------------------------------------------------- the trainer (its own processes: router, trainer, worker)
+
+
+TRAINER_QUICK = ["--agent", "dqn", "--episodes", "100000", "--threads", "1", "--checkpoint-every", "100",
+                 "--set", "learning_starts=200", "--set", "eval_every=100000"]
+
+
+def jsonl_whole(path: Path) -> int:
+    """Every line of an episode log is a whole JSON record; returns how many."""
+    lines = path.read_text().splitlines()
+    for ln in lines:
+        json.loads(ln)
+    return len(lines)
+
+
+def trainer_status(box, timeout=5.0) -> dict:
+    end, got = time.monotonic() + timeout, {}
+    while time.monotonic() < end:
+        for _, payload in box.drain():
+            got = m.unpack(payload)
+        if got:
+            return got
+        time.sleep(0.1)
+    return got
+
+
+def test_trainer_killed_resumes_from_its_last_checkpoint(router, procs, tmp_path):
+    pytest.importorskip("services.trainer.service")
+    run_dir = tmp_path / "run"
+    with Bus(connect=[router]) as bus:
+        status = bus.inbox("rlnav/trainer/status", maxsize=8)
+        t1 = procs.start("trainer", "--run-dir", str(run_dir), *TRAINER_QUICK, "--connect", router,
+                         stdout=open(tmp_path / "t1.log", "w"))
+        procs.start("worker", "--robot", "w1", "--connect", router, stdout=subprocess.DEVNULL)
+        ckpt = run_dir / "checkpoint.rlnav-ckpt"
+        assert wait_for(lambda: ckpt.exists() and trainer_status(status, 1).get("updates", 0) >= 300, 180), \
+            (tmp_path / "t1.log").read_text()[-2000:]
+        before = trainer_status(status)
+        os.kill(t1.pid, signal.SIGKILL)
+        t1.wait()
+        procs.start("trainer", "--run-dir", str(run_dir), *TRAINER_QUICK, "--connect", router,
+                    stdout=open(tmp_path / "t2.log", "w"))
+        line = wait_for(lambda: next((ln for ln in (tmp_path / "t2.log").read_text().splitlines()
+                                      if "resumed run" in ln), None), 60)
+        assert line and before["run_id"] in line, (tmp_path / "t2.log").read_text()[-2000:]
+        status.drain()
+        after = wait_for(lambda: (lambda s: s if s.get("episodes", 0) > before["episodes"] else None)(
+            trainer_status(status, 1)), 60)
+        n = jsonl_whole(run_dir / "episodes.jsonl")
+        print(f"\nFAULT trainer kill -9 at {before['episodes']} episodes / {before['updates']} updates: {line.strip()}; "
+              f"then {after['episodes'] if after else None} episodes / {after['updates'] if after else None} updates "
+              f"with the worker rejoined; {n} whole lines in episodes.jsonl")
+        assert after and after["run_id"] == before["run_id"] and after["updates"] > 0
+
+
+def test_trainer_on_a_full_disk_keeps_its_last_good_checkpoint(router, procs, tmp_path):
+    pytest.importorskip("services.trainer.service")
+    from services.trainer.learning import unpack_checkpoint
+    with tmpfs(tmp_path / "small", "700k") as data:
+        run_dir = data / "run"
+        log = tmp_path / "t.log"
+        t = procs.start("trainer", "--run-dir", str(run_dir), *TRAINER_QUICK, "--connect", router,
+                        stdout=open(log, "w"))
+        procs.start("worker", "--robot", "w1", "--connect", router, stdout=subprocess.DEVNULL)
+        ckpt = run_dir / "checkpoint.rlnav-ckpt"
+        assert wait_for(lambda: ckpt.exists(), 180), log.read_text()[-2000:]
+        good = None
+        end = time.monotonic() + 240
+        while time.monotonic() < end and "No space left" not in log.read_text():
+            with contextlib.suppress(OSError):
+                good = ckpt.read_bytes()
+            time.sleep(0.5)
+        text = log.read_text()
+        assert "No space left" in text, "the disk never filled"
+        kept = ckpt.read_bytes()
+        unpack_checkpoint(kept)            # whole: its digest matches
+        assert good is not None and len(kept) > 0
+        leftovers = [p.name for p in run_dir.iterdir() if p.name.endswith(".tmp")]
+        print(f"\nFAULT trainer disk full (tmpfs 700k): checkpoint of {len(kept)} bytes kept whole, temporaries left "
+              f"{leftovers}; trainer {'alive' if t.poll() is None else f'exited {t.returncode}'}; "
+              f"log: {[ln for ln in text.splitlines() if 'No space' in ln][-1:]}")
+        assert not leftovers
+
+
+@pytest.mark.xfail(strict=True, reason="found by this suite: on a full disk the trainer dies with an OSError traceback "
+                   "from save_checkpoint (services/trainer/learning.py); expected a clear one-line error (and going on "
+                   "or a clean exit); remove this mark with the fix")
+def test_trainer_on_a_full_disk_says_so_without_a_traceback(router, procs, tmp_path):
+    pytest.importorskip("services.trainer.service")
+    with tmpfs(tmp_path / "small", "700k") as data:
+        log = tmp_path / "t.log"
+        procs.start("trainer", "--run-dir", str(data / "run"), *TRAINER_QUICK, "--connect", router,
+                    stdout=open(log, "w"))
+        procs.start("worker", "--robot", "w1", "--connect", router, stdout=subprocess.DEVNULL)
+        assert wait_for(lambda: "No space left" in log.read_text(), 300)
+        time.sleep(1.0)
+        assert "Traceback" not in log.read_text()
