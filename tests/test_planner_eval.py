@@ -1,0 +1,145 @@
+"""`rlnav eval` end to end with real processes (router, sim, planner), and the planner service on its own."""
+
+import json
+import math
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from rlnav import messages as m
+from rlnav.bus import Bus, RobotKeys
+from tests.conftest import REPO
+
+SHORT = """\
+name: short_test
+description: a short run past a box beside the path, with a start heading and a drawn goal
+world: {bounds: [[-3.0, -3.0], [4.0, 3.0]], walls: []}
+robot: {start: [-1.5, 0.0, 0.4]}
+goals: [[[1.4, 1.6], [-0.2, 0.2]]]
+goal_tolerance: 0.2
+global_planner: navfn
+obstacles:
+  - {size: [0.6, 0.6, 1.0], position: [0.0, 1.2]}
+runs: 2
+time_limit: 30.0
+"""
+
+
+def test_rlnav_eval_end_to_end_writes_the_contract_json(tmp_path):
+    scn = tmp_path / "short.yaml"
+    scn.write_text(SHORT)
+    out = tmp_path / "eval.json"
+    p = subprocess.run([sys.executable, "-m", "rlnav.cli", "eval", "--scenario", str(scn), "--planner", "dwa",
+                        "--runs", "2", "--seed", "3", "--json", str(out)], cwd=REPO, capture_output=True,
+                       text=True, timeout=150)
+    assert p.returncode == 0, p.stdout + p.stderr
+    res = json.loads(out.read_text())
+    assert res["scenario"] == "short_test" and res["planner"] == "dwa"
+    assert [r["seed"] for r in res["runs"]] == [3, 4]
+    for r in res["runs"]:
+        assert r["outcome"] == "reached"
+        assert set(r) >= {"seed", "outcome", "time_s", "path_area_m2", "path_length_m", "min_clearance_m",
+                          "max_lateral_error_m", "trajectory", "planned_path", "goals", "obstacles"}
+        t = np.array(r["trajectory"])
+        assert t.shape[1] == 4 and np.all(np.diff(t[:, 0]) <= 0.1 + 1e-6)
+        assert abs(t[-1, 0] - r["time_s"]) < 1e-6
+        gx, gy = r["goals"][0]
+        assert 1.4 <= gx <= 1.6 and math.hypot(t[-1, 1] - gx, t[-1, 2] - gy) <= 0.2 + 1e-6
+        assert r["obstacles"][0]["size"] == [0.6, 0.6, 1.0] and len(r["obstacles"][0]["track"]) == len(t)
+        assert r["min_clearance_m"] > 0
+    s = res["summary"]
+    assert s["successes"] == 2 and s["collisions"] == 0 and s["time_s"]["n"] == 2
+    assert "short_test" in p.stdout and "2/2" in p.stdout          # the printed Table-3 row
+    # the goals differ between the two seeds (drawn per run)
+    assert res["runs"][0]["goals"] != res["runs"][1]["goals"]
+
+
+def test_rlnav_eval_refuses_a_bad_scenario(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SHORT.replace("goals:", "gaols:"))
+    p = subprocess.run([sys.executable, "-m", "rlnav.cli", "eval", "--scenario", str(bad), "--planner", "dwa",
+                        "--json", str(tmp_path / "x.json")], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert p.returncode != 0 and "goals" in p.stderr
+    assert not (tmp_path / "x.json").exists()
+
+
+def _scan(stamp, ranges=None):
+    r = np.full(360, np.inf, dtype=np.float32) if ranges is None else ranges
+    return m.encode_scan(m.Scan(stamp=stamp, angle_min=-math.pi, angle_increment=2 * math.pi / 360,
+                                range_min=0.12, range_max=3.5, ranges=r))
+
+
+def _odom(stamp, x=0.0):
+    return m.encode_odom(m.Odom(stamp=stamp, x=x, y=0.0, yaw=0.0))
+
+
+def test_planner_service_real_time_stale_estop_and_malformed(router, procs):
+    keys = RobotKeys("robot0")
+    with Bus(connect=[router]) as bus:
+        cmds = bus.inbox(keys.cmd_vel, maxsize=256, keep_latest=True)
+        states = bus.inbox(keys.planner_state, maxsize=16)
+        procs.start("planner", "--planner", "dwa", "--connect", router)
+        plan = m.encode_path(m.Path(stamp=0.0, points=np.column_stack([np.linspace(0, 5, 26), np.zeros(26)])))
+
+        def feed(seconds, fresh=True, extra=None):
+            end = time.time() + seconds
+            while time.time() < end:
+                bus.put(keys.plan, plan)
+                if fresh:
+                    bus.put(keys.odom, _odom(time.time()))
+                    bus.put(keys.scan, _scan(time.time()))
+                if extra:
+                    bus.put(*extra)
+                time.sleep(0.05)
+
+        feed(3.0)                                   # the planner connects and drives
+        got = [m.decode_twist(p) for _, p in cmds.drain()]
+        assert got and max(t.v for t in got) > 0.2, got[-5:]
+        feed(1.0, fresh=False)                      # no new scan or odom: stale -> zeros, still published
+        cmds.drain()
+        feed(1.0, fresh=False)
+        got = [m.decode_twist(p) for _, p in cmds.drain()]
+        assert len(got) >= 5 and all(t.v == 0.0 and t.w == 0.0 for t in got)
+        feed(1.0, extra=(keys.estop, m.pack({"stop": True})))
+        cmds.drain()
+        feed(1.0, extra=(keys.estop, m.pack({"stop": True})))
+        got = [m.decode_twist(p) for _, p in cmds.drain()]
+        assert got and all(t.v == 0.0 for t in got)
+        bus.put(keys.estop, m.pack({"stop": False}))
+        feed(1.0, extra=(keys.scan, b"\x93not a scan"))   # malformed: dropped and counted, no crash
+        feed(1.0)
+        got = [m.decode_twist(p) for _, p in cmds.drain()]
+        assert got and got[-1].v > 0.0
+        last = None
+        for _, payload in states.drain():
+            last = m.unpack(payload)
+        assert last["plugin"] == "dwa" and last["dropped"].get(keys.scan, 0) > 0
+        assert procs.procs[-1].poll() is None       # still running
+
+
+def test_planner_service_lockstep_answers_each_new_scan_once(router, procs):
+    keys = RobotKeys("robot1")
+    with Bus(connect=[router]) as bus:
+        cmds = bus.inbox(keys.cmd_vel, maxsize=256, keep_latest=False)
+        procs.start("planner", "--planner", "dwa", "--lockstep", "--robot", "robot1", "--connect", router)
+        plan = m.encode_path(m.Path(stamp=0.0, points=np.column_stack([np.linspace(0, 5, 26), np.zeros(26)])))
+        # wait for the planner to answer, then step a fake clock
+        t, answered = 0.0, 0
+        end = time.time() + 20
+        while answered == 0 and time.time() < end:
+            bus.put(keys.plan, plan)
+            bus.put(keys.odom, _odom(t))
+            bus.put(keys.scan, _scan(t))
+            answered = len(cmds.drain())
+            time.sleep(0.3)
+        assert answered >= 1
+        for i in range(1, 21):
+            bus.put(keys.odom, _odom(i * 0.1, x=0.01 * i))
+            bus.put(keys.scan, _scan(i * 0.1))
+            time.sleep(0.03)
+        time.sleep(0.3)
+        got = [m.decode_twist(p) for _, p in cmds.drain()]
+        assert len(got) == 20
+        assert got[-1].v > 0.0

@@ -1,0 +1,61 @@
+"""Each plugin drives a free straight path to its goal in the PyBullet world, within 10 Hz."""
+
+import time
+from pathlib import Path
+
+import pytest
+
+from rlnav.profile import PROFILES
+from rlnav.scenario import parse_scenario
+from services.planner.core import PlannerCore
+from services.planner.inproc import drive
+from services.sim.world import World
+
+REPO = Path(__file__).resolve().parents[1]
+FREE = {"name": "free_straight", "world": {"bounds": [[-6, -6], [14, 6]]}, "robot": {"start": [-3.9, 0.0, 0.0]},
+        "goals": [[3.0, 0.0]], "obstacles": [{"size": [1.0, 1.0, 1.0], "position": [0.0, 2.5]}],
+        "time_limit": 40.0}
+
+
+def _free_world():
+    return World(parse_scenario(FREE), PROFILES["burger_sim"])
+
+
+@pytest.mark.parametrize("plugin", ["dwa", "teb"])
+def test_classical_plugin_drives_a_free_straight_path(plugin):
+    world = _free_world()
+    core = PlannerCore(plugin, PROFILES["burger_sim"])
+    t0 = time.perf_counter()
+    r = drive(core, world, seed=0)
+    per_step = (time.perf_counter() - t0) / max(len(r["xy"]) - 1, 1)
+    assert r["outcome"] == "reached", r["statuses"]
+    assert r["t"] < 6.9 / PROFILES["burger_sim"].max_v * 1.6          # near full speed on 6.9 m
+    assert max(abs(y) for _, y in r["xy"]) < 0.15                     # stays on the straight path
+    assert r["min_clearance"] > 1.0
+    assert per_step < 0.1                                              # fits a 10 Hz control period
+
+
+@pytest.mark.parametrize("agent", ["dqn", "qlearning"])
+def test_learned_plugin_drives_a_free_straight_path(agent):
+    model = REPO / "models" / f"{agent}_default.rlnav"
+    if not model.exists():
+        pytest.skip(f"no trained model {model} in this checkout")
+    core = PlannerCore(agent, PROFILES["burger_sim"], model=str(model))
+    r = drive(core, _free_world(), seed=0)
+    assert r["outcome"] == "reached", r["statuses"]
+
+
+def test_dwa_stops_short_of_a_wall_it_cannot_pass():
+    # a wide box straight across the path: DWA must not touch it (it waits or recovers)
+    sc = {**FREE, "obstacles": [{"size": [0.5, 8.0, 1.0], "position": [0.0, 0.0]}], "time_limit": 15.0}
+    core = PlannerCore("dwa", PROFILES["burger_sim"])
+    r = drive(core, World(parse_scenario(sc), PROFILES["burger_sim"]), seed=0)
+    assert r["outcome"] == "timeout" and r["min_clearance"] > 0.02
+
+
+def test_teb_passes_a_box_on_the_path_by_another_topology():
+    sc = {**FREE, "obstacles": [{"size": [0.6, 1.2, 1.0], "position": [0.0, 0.0]}]}
+    core = PlannerCore("teb", PROFILES["burger_sim"])
+    r = drive(core, World(parse_scenario(sc), PROFILES["burger_sim"]), seed=0)
+    assert r["outcome"] == "reached" and r["min_clearance"] > 0.0
+    assert max(abs(y) for _, y in r["xy"]) > 0.6                      # it went round the box
