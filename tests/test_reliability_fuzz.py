@@ -192,6 +192,7 @@ def cmd_rate(box, seconds: float) -> float:
     return len(box.drain()) / seconds
 
 
+@pytest.mark.slow
 def test_planner_survives_fuzz_of_its_subscribers_and_keeps_its_control_rate(router, procs):
     pytest.importorskip("services.planner.service")
     keys = RobotKeys("robot0")
@@ -243,6 +244,7 @@ def test_planner_survives_far_goals(router, procs):
         assert planner.poll() is None, "the planner died on a far goal"
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="found by this suite: a transitions batch whose 'n' or 'dim' is inf raises "
                    "OverflowError (not a ValueError) in services/trainer/wire.py decode_batch (int(m['n'])) and kills "
                    "the trainer; remove this mark with the fix")
