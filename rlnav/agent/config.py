@@ -74,7 +74,7 @@ class TrainConfig:
     """replay memory capacity N (not in the paper)"""
     learning_starts: int = 1_000
     """transitions in the buffer before the first update"""
-    train_freq: int = 1
+    train_freq: int = 2
     """environment steps per gradient update"""
     target_update: int = 500
     """updates between two copies of the network into the target network (C of the algorithm)"""
@@ -160,7 +160,7 @@ def paper() -> TrainConfig:
 def default() -> TrainConfig:
     """Chosen from the measurements in docs/agents.md."""
     return TrainConfig(double=True, n_step=3, huber=True, encoding=EncodingConfig(goal_features=True),
-                       reward=RewardConfig(progress_weight=1.0, step_cost=0.1))
+                       reward=RewardConfig(progress_weight=1.0, step_cost=0.1, stall_time=10.0))
 
 
 PRESETS = {"paper": paper, "default": default}

@@ -17,7 +17,10 @@ Ends (terminal, the value is the whole reward of that step):
 - farther than ``max_path_distance`` (3 m) from the path: ``fail_reward`` (``off_path``);
 - any lidar range below ``too_close`` (m, from the lidar's centre; the body's radius is 0.105 m):
   ``fail_reward`` (``too_close``), and so is a collision or leaving the world's bounds;
-- |angle| above ``max_angle`` (2.44 rad): ``fail_reward`` (``off_heading``).
+- |angle| above ``max_angle`` (2.44 rad): ``fail_reward`` (``off_heading``);
+- not in the paper, off in its configuration: no new progress along the path for ``stall_time``
+  seconds: ``fail_reward`` (``stalled``). Without it an agent that fears the obstacle learns to circle
+  until the timeout, which it bootstraps through and so values above a likely collision.
 A timeout is a truncation, not an end: the learner bootstraps through it.
 
 Magnitudes: the paper's step rewards are positive, so merely staying alive is worth up to
@@ -27,7 +30,7 @@ must beat it even discounted over a run of ~100 steps (0.99^100 = 0.37): 50 does
 ``progress_weight``, removes the dawdling incentive altogether (the default configuration).
 
 Each end maps to one of the world's outcomes for the records: ``too_close`` -> ``collision``,
-``off_path`` and ``off_heading`` -> ``out_of_bounds``.
+``off_path`` and ``off_heading`` -> ``out_of_bounds``, ``stalled`` -> ``timeout``.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from dataclasses import dataclass
 from rlnav.agent.encoding import Features
 
 REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = "reached", "collision", "out_of_bounds", "timeout"
-OUTCOME_OF = {"too_close": COLLISION, "off_path": OUT_OF_BOUNDS, "off_heading": OUT_OF_BOUNDS,
+OUTCOME_OF = {"too_close": COLLISION, "off_path": OUT_OF_BOUNDS, "off_heading": OUT_OF_BOUNDS, "stalled": TIMEOUT,
               COLLISION: COLLISION, OUT_OF_BOUNDS: OUT_OF_BOUNDS, REACHED: REACHED, TIMEOUT: TIMEOUT}
 
 
@@ -55,6 +58,7 @@ class RewardConfig:
     max_path_distance: float = 3.0  # m (paper, Sect. 3)
     max_angle: float = 2.44         # rad (paper, Sect. 3)
     too_close: float = 0.2          # m of lidar range (Table 1's first band edge)
+    stall_time: float = 0.0         # s without new progress along the path that ends a run (0: never)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -79,16 +83,19 @@ def agent_end(f: Features, cfg: RewardConfig) -> str | None:
     return None
 
 
-def reward(f: Features, prev_progress: float, world_outcome: str | None, cfg: RewardConfig
-           ) -> tuple[float, bool, str | None]:
+def reward(f: Features, prev_progress: float, world_outcome: str | None, cfg: RewardConfig,
+           stalled_s: float = 0.0) -> tuple[float, bool, str | None]:
     """(reward, terminal, end reason) of one step, from the features after it and the world's outcome.
 
-    ``world_outcome`` is the simulator's (reached, collision, out_of_bounds, timeout or None)."""
+    ``world_outcome`` is the simulator's (reached, collision, out_of_bounds, timeout or None);
+    ``stalled_s`` the seconds since the run last got farther along the path."""
     if world_outcome == REACHED:
         return cfg.goal_reward, True, REACHED
     if world_outcome in (COLLISION, OUT_OF_BOUNDS):
         return cfg.fail_reward, True, world_outcome
     end = agent_end(f, cfg)
+    if end is None and cfg.stall_time > 0 and stalled_s >= cfg.stall_time:
+        end = "stalled"
     if end is not None:
         return cfg.fail_reward, True, end
     r = (cfg.path_weight / (1.0 + f.path_distance / cfg.path_scale)

@@ -26,6 +26,8 @@ def _common(p: argparse.ArgumentParser, plan_topic: str, goal_topic: str) -> Non
                    help="accepted LaserScan frame (repeatable; default: any)")
     p.add_argument("--max-nan-fraction", type=float, default=0.25,
                    help="drop a scan with more NaN beams than this fraction (a faulty sensor)")
+    p.add_argument("--cmd-timeout", type=float, default=0.5,
+                   help="seconds without cmd_vel from the planner after which the bridge sends zeros itself")
     p.add_argument("--scan-topic", default="/scan")
     p.add_argument("--odom-topic", default="/odom")
     p.add_argument("--plan-topic", default=plan_topic, help="global plan, nav_msgs/Path")

@@ -38,6 +38,7 @@ class BridgeConfig:
     map_frame: str = "map"
     scan_frames: tuple[str, ...] = ()        # accepted LaserScan frames; empty: any (the scan is the robot's)
     max_nan_fraction: float = 0.25           # a scan with more NaN beams than this is a faulty sensor: dropped
+    cmd_timeout: float = CMD_TIMEOUT_S       # planner silent this long: the bridge sends zeros itself
     profile: RobotProfile = field(default_factory=lambda: get_profile("turtlebot3_burger"))
 
 
@@ -274,7 +275,8 @@ class BridgeCore:
     def watchdog(self, now: float) -> bool:
         """True when the bridge must send a zero command: the planner went silent (died, lost link)."""
         silent = now - self.last_cmd_at
-        return CMD_TIMEOUT_S <= silent <= CMD_TIMEOUT_S + STOP_REPEAT_S and self.last_cmd_at > -math.inf
+        t = self.cfg.cmd_timeout
+        return t <= silent <= t + STOP_REPEAT_S and self.last_cmd_at > -math.inf
 
 
 def decode_status(payload: bytes) -> str:

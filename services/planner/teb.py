@@ -290,7 +290,6 @@ class TEBPlanner(LocalPlanner):
         for sig, sd in cands:
             band = self._init_band(sd, yaw, goal[2])
             poses, dT, cost = self._optimise(band, start, goal, velocity[0], velocity[1], obst)
-            sig = self._signature(resample_polyline(poses[:, :2], 0.1), a, u, nrm, relevant)   # where it ended up
             if not self._feasible(poses, raw):
                 cost = math.inf
             if sig == self.prev_sig:

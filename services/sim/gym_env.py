@@ -180,10 +180,10 @@ class NavCore:
 
     def _observe(self):
         o = self.world.odom()
-        pose, vel = (o.x, o.y, o.yaw), (o.v, o.w)
-        scan = self._scan()
-        f = self.encoder.features(pose, scan)
-        return self.encoder.encode(pose, vel, scan, f), f
+        self.pose, self.vel = (o.x, o.y, o.yaw), (o.v, o.w)
+        self.scan = self._scan()
+        f = self.encoder.features(self.pose, self.scan)
+        return self.encoder.encode(self.pose, self.vel, self.scan, f), f
 
     def reset(self, seed: int) -> np.ndarray:
         w = self.world
@@ -193,7 +193,8 @@ class NavCore:
         self.actions = self.action_set.scaled(w.profile)
         self.encoder.reset(w.plan, w.goals, self.scenario.goal_tolerance)
         obs, f = self._observe()
-        self._progress = f.progress
+        self._progress = self._best = f.progress
+        self._best_t = 0.0
         self.steps = 0
         self.ret = 0.0
         self.outcome: str | None = None
@@ -203,15 +204,31 @@ class NavCore:
         return obs
 
     def step(self, action: int):
+        """One control period under one of the agent's actions: ``(state, reward, terminated, truncated, info)``."""
         v, wz = self.actions[int(action)]
-        info = self.world.step(float(v), float(wz))
+        return self.step_velocity(float(v), float(wz))
+
+    def step_velocity(self, v: float, wz: float, world_ends_only: bool = False, stall_s: float = 0.0):
+        """One control period under any command (what a planner sends). ``world_ends_only``: end on the
+        world's outcomes alone, plus ``stall_s`` seconds without progress (reported as a timeout), as when
+        the policy drives a robot rather than a training run; the reward is the same."""
+        info = self.world.step(v, wz)
         obs, f = self._observe()
-        r, terminated, reason = reward(f, self._progress, info.outcome, self.cfg.reward)
+        w = self.world
+        if f.progress > self._best + 0.05:       # 5 cm farther along the path than ever: progress
+            self._best, self._best_t = f.progress, w.t
+        stalled = w.t - self._best_t
+        r, terminated, reason = reward(f, self._progress, info.outcome, self.cfg.reward, stalled)
+        if world_ends_only and terminated and reason not in (info.outcome, "stalled"):
+            terminated, reason = False, None        # an agent's end: a deployed robot drives on
+        if world_ends_only and not terminated and stall_s > 0 and stalled >= stall_s:
+            terminated, reason = True, "stalled"
         self._progress = f.progress
         truncated = (not terminated) and info.outcome == TIMEOUT
+        if truncated:
+            reason = TIMEOUT
         self.steps += 1
         self.ret += r
-        w = self.world
         if self.record:
             self.trajectory.append([round(w.t, 4), w.x, w.y, w.yaw])
             self.rewards.append(r)

@@ -383,32 +383,70 @@ def unpack_checkpoint(data: bytes, where: str = "checkpoint") -> dict:
 
 
 class Evaluator:
-    """Greedy runs of a model on the same seeds each time (``cfg.eval_seed`` + i)."""
+    """Greedy runs of a model on the same seeds each time (``cfg.eval_seed`` + i), driven as the planner
+    drives: through :class:`services.planner.core.PlannerCore` (the ``dqn``/``qlearning`` plugin, the goal
+    checker, the velocity smoother and the safety layer) in this process. Runs end on the world's
+    outcomes only (a deployed robot has no agent ends), or after ``STALL_S`` seconds without progress
+    along the path (counted as a timeout, to keep evaluations short). ``through_planner=False`` runs the
+    bare policy instead (the model's greedy action, no safety layer)."""
 
-    def __init__(self, cfg: TrainConfig):
+    STALL_S = 15.0
+
+    def __init__(self, cfg: TrainConfig, through_planner: bool = True):
         self.cfg = cfg
         self.envs: dict[str, NavCore] = {}
+        self.through_planner = through_planner
 
     def env(self, scenario: str) -> NavCore:
         if scenario not in self.envs:
             self.envs[scenario] = NavCore(env_config(self.cfg, scenario, train=False))
         return self.envs[scenario]
 
+    def _driver(self, model: ModelFile, env: NavCore):
+        """(reset(), command() -> (v, w)) for one model."""
+        if self.through_planner:
+            try:
+                from services.planner.core import PlannerCore
+            except ImportError:
+                PlannerCore = None
+            if PlannerCore is not None:
+                core = PlannerCore(model.agent, env.world.base_profile, model=model,
+                                   core_params={"control_period": env.cfg.dt,
+                                                "goal_tolerance": env.scenario.goal_tolerance})
+
+                def reset():
+                    core.set_plan(env.world.plan, env.world.goals)
+
+                def command():
+                    v, w, _ = core.compute(env.world.t, env.pose, env.vel, env.scan)
+                    return v, w
+                return reset, command
+        policy = LearnedPolicy(model, env.world.base_profile)
+
+        def reset():
+            policy.reset(env.world.plan, env.world.goals, env.scenario.goal_tolerance)
+
+        def command():
+            return policy.command(env.pose, env.vel, env.scan)
+        return reset, command
+
     def evaluate(self, model: ModelFile, scenario: str, runs: int, on_episode=None) -> dict:
-        policy = LearnedPolicy(model)
         env = self.env(scenario)
+        reset, command = self._driver(model, env)
         outcomes: collections.Counter = collections.Counter()
-        returns = []
+        times = []
         for i in range(runs):
             seed = self.cfg.eval_seed + i
-            obs = env.reset(seed)
+            env.reset(seed)
+            reset()
             while True:
-                a, _, _ = policy.act(obs)
-                obs, r, term, trunc, _ = env.step(a)
+                v, w = command()
+                _, _, term, trunc, _ = env.step_velocity(v, w, world_ends_only=True, stall_s=self.STALL_S)
                 if term or trunc:
                     break
             outcomes[env.outcome] += 1
-            returns.append(env.ret)
+            if env.outcome == "reached":
+                times.append(env.world.t)
             if on_episode is not None:
                 on_episode({"robot": "eval", "scenario": env.scenario.name, "seed": seed, "reward": float(env.ret),
                             "length": env.steps, "outcome": env.outcome, "reason": env.reason, "epsilon": 0.0,
@@ -416,7 +454,8 @@ class Evaluator:
                             "trajectory": [[round(v, 4) for v in p] for p in env.trajectory],
                             "rewards": [round(float(v), 5) for v in env.rewards]})
         return {"scenario": scenario, "runs": runs, "success": outcomes["reached"] / max(1, runs),
-                "mean_return": float(np.mean(returns)) if returns else 0.0, "outcomes": dict(outcomes)}
+                "mean_time_s": round(float(np.mean(times)), 2) if times else None, "outcomes": dict(outcomes),
+                "driver": "planner" if self.through_planner else "policy"}
 
     def close(self) -> None:
         for e in self.envs.values():
@@ -523,12 +562,13 @@ class TrainingRun:
             ev = self.evaluator.evaluate(model, scen, c.eval_episodes, on_episode=self._eval_record)
         ev.update(episode=L.episodes, updates=L.updates, wall_s=round(self.wall(), 2))
         self.evals.append(ev)
-        score = (ev["success"], ev["mean_return"])
+        score = (ev["success"], -(ev["mean_time_s"] or 1e9))     # then the faster
         best = L.best.get("score")
         if best is None or score > tuple(best):
             model.metrics = {"greedy_success": ev["success"], "eval_runs": ev["runs"], "eval_scenario": scen,
                              "eval_seed": c.eval_seed, "episodes": L.episodes, "updates": L.updates,
-                             "wall_s": round(self.wall(), 1), "mean_return": round(ev["mean_return"], 3)}
+                             "wall_s": round(self.wall(), 1), "mean_time_s": ev["mean_time_s"],
+                             "driver": ev["driver"]}
             data = model.to_bytes()
             atomic_write(self.files.out, data)
             L.best = {"score": list(score), "episode": L.episodes, "success": ev["success"], "runs": ev["runs"]}

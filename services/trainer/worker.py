@@ -13,7 +13,6 @@ trainer that goes quiet pauses it (it keeps its heartbeat) until the trainer is 
 
 from __future__ import annotations
 
-import sys
 import time
 import zlib
 
@@ -31,8 +30,9 @@ TRAINER_QUIET_S = 5.0      # no status for this long: pause
 
 class WorkerNode:
     def __init__(self, bus: Bus, robot: str, scenario: str | None = None, seed: int | None = None,
-                 batch: int = 64, say=print):
+                 batch: int = 64, exit_when_done: bool = False, say=print):
         self.bus, self.robot, self.fixed_scenario, self.batch = bus, robot, scenario, batch
+        self.exit_when_done = exit_when_done
         self.seed = (zlib.crc32(robot.encode()) % 10_000) * 1_000_000 if seed is None else seed
         self.say = say
         self.status_box = bus.inbox(TrainerKeys.status, maxsize=4)
@@ -146,7 +146,7 @@ class WorkerNode:
         while not stop.is_set():
             self.poll()
             if self.status is not None and self.status.get("state") in ("finished", "stopped") \
-                    and self.status.get("run_id") == self.run_id and self._exit_when_done:
+                    and self.status.get("run_id") == self.run_id and self.exit_when_done:
                 return
             if not self.ready():
                 stop.wait(0.1)
@@ -154,8 +154,6 @@ class WorkerNode:
             self.episode(stop)
             if max_episodes is not None and self.episodes >= max_episodes:
                 return
-
-    _exit_when_done = False
 
     def close(self) -> None:
         if self.actor is not None:
@@ -174,8 +172,7 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     stop = stop_on_signals()
     with Bus.from_args(args) as bus:
-        node = WorkerNode(bus, args.robot, args.scenario, args.seed, args.batch)
-        node._exit_when_done = args.exit_when_done
+        node = WorkerNode(bus, args.robot, args.scenario, args.seed, args.batch, args.exit_when_done)
         print(f"[rlnav] worker {args.robot} waiting for the trainer's status", flush=True)
         try:
             node.loop(stop)
@@ -183,6 +180,3 @@ def run(args) -> int:
             node.close()
     return 0
 
-
-if __name__ == "__main__":
-    sys.exit(0)

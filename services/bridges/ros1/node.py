@@ -80,7 +80,7 @@ class Ros1Bridge:
     def __init__(self, args, bus: Bus):
         self.args, self.bus, self.keys = args, bus, RobotKeys(args.robot)
         cfg = core.BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame,
-                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction,
+                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction, cmd_timeout=args.cmd_timeout,
                                 profile=get_profile(args.profile))
         self.core = core.BridgeCore(cfg)
         self.lock = threading.Lock()          # rospy runs each subscription on its own thread

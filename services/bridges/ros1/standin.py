@@ -11,7 +11,7 @@ Run under a Python with rospy and pybullet (``.venv-ros``)::
 
     .venv-ros/bin/python -m services.bridges.ros1.standin --scenario scn1b --outcome-file out.json
 
-The world's clock starts at the first command, and the outcome (reached, collision, out_of_bounds,
+The world's clock starts at the first command (with ``--lockstep`` it advances one period per command), and the outcome (reached, collision, out_of_bounds,
 timeout) with the run's metrics is written to ``--outcome-file`` (atomically) and printed.
 """
 
@@ -21,6 +21,7 @@ import argparse
 import json
 import math
 import sys
+import threading
 import time
 
 import rospy
@@ -39,6 +40,7 @@ from services.sim.service import RunRecorder
 from services.sim.world import LidarConfig, World
 
 CMD_TIMEOUT_S = 0.5
+LOCKSTEP_IDLE_S = 0.5
 
 
 def quat(yaw: float) -> Quaternion:
@@ -54,11 +56,14 @@ def main(argv=None) -> int:
     p.add_argument("--scenario", default="scn1b")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--profile", default="burger_sim", choices=sorted(PROFILES))
-    p.add_argument("--period", type=float, default=0.1)
+    p.add_argument("--period", type=float, default=0.1, help="control period (simulated seconds)")
     p.add_argument("--plan-topic", default="/move_base/NavfnROS/plan")
     p.add_argument("--goal-topic", default="/move_base_simple/goal")
     p.add_argument("--map-offset", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
                    help="map -> odom transform; plan and goal are then published in map")
+    p.add_argument("--lockstep", action="store_true",
+                   help="step the world once per /cmd_vel, answering with odom and scan stamped on the "
+                        "simulated clock (as `rlnav sim --lockstep`), so a slow machine cannot change the run")
     p.add_argument("--no-plan", action="store_true", help="publish only the goal (no global plan)")
     p.add_argument("--outcome-file", default=None)
     args = p.parse_args(argv)
@@ -78,9 +83,11 @@ def main(argv=None) -> int:
     pub_goal = rospy.Publisher(args.goal_topic, PoseStamped, queue_size=1, latch=True)
     pub_tf = rospy.Publisher("/tf", TFMessage, queue_size=4)
     cmd = {"v": 0.0, "w": 0.0, "at": -math.inf, "n": 0}
+    new_cmd = threading.Event()
 
     def on_cmd(m: Twist):
         cmd.update(v=m.linear.x, w=m.angular.z, at=time.monotonic(), n=cmd["n"] + 1)
+        new_cmd.set()
 
     rospy.Subscriber("/cmd_vel", Twist, on_cmd, queue_size=1)
 
@@ -116,16 +123,24 @@ def main(argv=None) -> int:
     next_tick = time.monotonic()
     last_plan = -math.inf
     started = False
+    t0 = rospy.Time.now().to_sec()
     while not stop.is_set() and not rospy.is_shutdown():
-        next_tick += args.period
-        stop.wait(max(0.0, next_tick - time.monotonic()))
-        now = rospy.Time.now()
+        if args.lockstep:
+            stepping = new_cmd.wait(LOCKSTEP_IDLE_S)   # else: repeat odom and scan, same stamp
+            new_cmd.clear()
+            now = rospy.Time.from_sec(t0 + world.t + (args.period if stepping else 0.0))
+            fresh = True
+        else:
+            next_tick += args.period
+            stop.wait(max(0.0, next_tick - time.monotonic()))
+            now = rospy.Time.now()
+            fresh = time.monotonic() - cmd["at"] <= CMD_TIMEOUT_S
+            stepping = cmd["n"] > 0   # the run's clock starts with the first command
         if time.monotonic() - last_plan >= 1.0:
             publish_plan_goal(now)
             last_plan = time.monotonic()
-        fresh = time.monotonic() - cmd["at"] <= CMD_TIMEOUT_S
-        started = started or cmd["n"] > 0
-        if started:  # the run's clock starts with the first command
+        started = started or stepping
+        if stepping or (started and not args.lockstep):
             info = world.step(cmd["v"] if fresh else 0.0, cmd["w"] if fresh else 0.0)
             rec.sample()
             if info.goal_reached and world.outcome is None:

@@ -44,7 +44,7 @@ class Ros2Bridge:
     def __init__(self, args, bus: Bus, ros: Bus):
         self.args, self.bus, self.ros, self.keys = args, bus, ros, RobotKeys(args.robot)
         cfg = core.BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame,
-                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction,
+                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction, cmd_timeout=args.cmd_timeout,
                                 profile=get_profile(args.profile))
         self.core = core.BridgeCore(cfg)
         self.lock = threading.Lock()

@@ -1,0 +1,198 @@
+"""``rlnav bench train``: the training figures of issue 3.
+
+    rlnav bench train [--parts efficiency,sb3,throughput] [--configs default,paper] [--agents dqn,qlearning]
+                      [--seeds 0,1,2] [--json OUT]
+
+- ``efficiency``: for each configuration and agent, ``rlnav train`` in one process per seed, stopping
+  once the greedy policy reaches ``target_success`` (90%) over ``eval_episodes`` (100) runs of the last
+  stage (train_stage2); the episodes and wall-clock seconds at that point, and their median over the
+  seeds (a run that never gets there within its budget counts as its budget, marked ``not reached``).
+  The budget is 600 episodes for ``default`` and 1,200 for ``paper`` unless ``--episodes`` says.
+- ``sb3``: Stable-Baselines3's DQN with its default hyper-parameters on ``rlnav/Navigation-v0``
+  (train_stage2, the same state and actions) for as many environment steps as our median default run
+  took, then 100 greedy runs on the same evaluation seeds: its success rate and wall-clock beside ours,
+  as ratios, measured in this one run.
+- ``throughput``: transitions per second the trainer ingests over Zenoh from K = 1 and K = 2 worker
+  processes (updates off, so the figure is the bus and the decoding), and gradient updates per second
+  of the learner on a full buffer (batch 64 and the configured one).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--parts", default="efficiency,sb3,throughput", help="comma-separated: efficiency, sb3, throughput")
+    p.add_argument("--configs", default="default,paper")
+    p.add_argument("--agents", default="dqn,qlearning")
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--episodes", type=int, default=None, help="episode budget of each run (default 600 / 1200)")
+    p.add_argument("--throughput-seconds", type=float, default=20.0)
+    p.add_argument("--run-dir", default="runs/bench-train")
+    p.add_argument("--json", default=None, help="write every figure here")
+
+
+BUDGET = {"default": 600, "paper": 1200}
+
+
+def efficiency(configs, agents, seeds, episodes, run_dir, say=print) -> dict:
+    from rlnav.agent.config import preset
+    from services.trainer.train import train_in_process
+    out = {}
+    for name in configs:
+        for agent in agents:
+            budget = episodes or BUDGET.get(name, 600)
+            runs = []
+            for seed in seeds:
+                cfg = preset(name, agent).replace(seed=seed, episodes=budget, stop_at_target=True)
+                t0 = time.process_time()
+                s = train_in_process(cfg, f"bench-{agent}-{name}-s{seed}", f"{run_dir}/{agent}-{name}-s{seed}",
+                                     None, progress=False, say=say)
+                solved = s["solved"]
+                runs.append({"seed": seed, "reached": solved is not None,
+                             "episodes": solved["episode"] if solved else budget,
+                             "wall_s": solved["wall_s"] if solved else s["wall_s"],
+                             "cpu_s": round(time.process_time() - t0, 1), "steps": s["transitions"],
+                             "best_success": s["best"].get("success"), "steps_per_s": s["steps_per_s"]})
+                say(f"[bench] {agent} {name} seed {seed}: " + _words(runs[-1]))
+            med = {k: statistics.median(r[k] for r in runs) for k in ("episodes", "wall_s", "steps")}
+            out[f"{agent}/{name}"] = {"budget": budget, "runs": runs, "median": med,
+                                      "reached": sum(r["reached"] for r in runs)}
+            say(f"[bench] {agent} {name}: median {med['episodes']:.0f} episodes, {med['wall_s']:.0f} s "
+                f"({out[f'{agent}/{name}']['reached']}/{len(runs)} seeds reached 90%)")
+    return out
+
+
+def _words(r) -> str:
+    return (f"{'reached 90% at' if r['reached'] else 'not reached in'} {r['episodes']} episodes, {r['wall_s']:.0f} s "
+            f"wall ({r['cpu_s']:.0f} s CPU), {r['steps']} steps, best {r['best_success']}")
+
+
+def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
+    """SB3 DQN (defaults) on the Gym env for ``steps`` environment steps, then 100 greedy runs."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import DQN
+
+    import services.sim.gym_env  # noqa: F401
+    from rlnav.agent.config import TrainConfig
+    torch.set_num_threads(1)
+    env = gym.make("rlnav/Navigation-v0", scenario="train_stage2")
+    t0 = time.perf_counter()
+    model = DQN("MlpPolicy", env, seed=seed, verbose=0)
+    model.learn(total_timesteps=int(steps))
+    wall = time.perf_counter() - t0
+    ev_env = gym.make("rlnav/Navigation-v0", scenario="train_stage2").unwrapped
+    first = TrainConfig().eval_seed
+    reached = 0
+    for i in range(100):
+        obs, _ = ev_env.reset(seed=first + i)
+        while True:
+            a, _ = model.predict(obs, deterministic=True)
+            obs, r, term, trunc, info = ev_env.step(int(a))
+            if term or trunc:
+                break
+        reached += info["outcome"] == "reached"
+    res = {"steps": int(steps), "wall_s": round(wall, 1), "success": reached / 100}
+    if ours:
+        res["ours_success"] = ours["success"]
+        res["ours_wall_s"] = ours["wall_s"]
+        res["success_ratio_ours_over_sb3"] = round(ours["success"] / max(res["success"], 1e-9), 2) if res["success"] else None
+        res["wall_ratio_sb3_over_ours"] = round(wall / max(ours["wall_s"], 1e-9), 2)
+    say(f"[bench] SB3 DQN defaults, {steps} steps: {res['success']:.0%} greedy success over 100 runs in {wall:.0f} s"
+        + (f"; ours {ours['success']:.0%} in {ours['wall_s']:.0f} s" if ours else ""))
+    env.close()
+    return res
+
+
+def throughput(seconds: float, say=print) -> dict:
+    from rlnav.agent.config import preset
+    from rlnav.bus import Bus
+    from services.trainer.learning import Learner, RunFiles, TrainingRun
+    from services.trainer.service import TrainerNode, _free_port, _wait_port
+    import tempfile
+
+    out = {}
+    cmd = [sys.executable, "-m", "rlnav.cli"]
+    for k in (1, 2):
+        port = _free_port()
+        ep = f"tcp/127.0.0.1:{port}"
+        procs = [subprocess.Popen([*cmd, "router", "--listen", ep], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+        try:
+            _wait_port(port)
+            cfg = preset("default").replace(learning_starts=10**9, episodes=10**9, eval_every=10**9,
+                                            stage_check_every=10**9, curriculum=("train_stage2",))
+            with tempfile.TemporaryDirectory() as d, Bus(connect=[ep]) as bus:
+                node = TrainerNode(bus, TrainingRun(cfg, "bench-throughput", RunFiles(d), say=lambda *a, **k: None),
+                                   say=lambda *a, **k: None)
+                for i in range(k):
+                    procs.append(subprocess.Popen([*cmd, "worker", "--robot", f"bench{i}", "--connect", ep],
+                                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                end = time.monotonic() + 60
+                while node.run.learner.transitions == 0 and time.monotonic() < end:
+                    node.step()
+                n0, t0 = node.run.learner.transitions, time.perf_counter()
+                while time.perf_counter() - t0 < seconds:
+                    node.step()
+                rate = (node.run.learner.transitions - n0) / (time.perf_counter() - t0)
+                out[f"transitions_per_s_K{k}"] = round(rate, 1)
+                out[f"dropped_K{k}"] = node.run.learner.dropped + node.transitions.overflow
+                say(f"[bench] trainer ingests {rate:.0f} transitions/s over Zenoh from {k} worker(s)")
+                node.close()
+        finally:
+            for p in procs[::-1]:
+                p.terminate()
+            for p in procs:
+                try:
+                    p.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    from rlnav.runtime import set_torch_threads
+    set_torch_threads(1)
+    for bs in sorted({64, preset("default").batch_size}):
+        L = Learner(preset("default").replace(batch_size=bs, learning_starts=0))
+        rng = np.random.default_rng(0)
+        for i in range(5000):
+            L.buffer.add(rng.random(L.obs_dim).astype(np.float32), int(rng.integers(L.n_actions)), 0.0,
+                         rng.random(L.obs_dim).astype(np.float32), False, 0.99)
+        L.transitions = 10**9
+        L._started_at = 0
+        L.train(200)
+        t0 = time.perf_counter()
+        L.train(1000)
+        rate = 1000 / (time.perf_counter() - t0)
+        out[f"updates_per_s_batch{bs}"] = round(rate, 1)
+        say(f"[bench] learner: {rate:.0f} gradient updates/s at batch {bs} (64-128-32 net, torch, 1 thread)")
+    return out
+
+
+def run(args) -> int:
+    parts = [p.strip() for p in args.parts.split(",") if p.strip()]
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    res: dict = {"machine": {"cpus": __import__("os").cpu_count()}}
+    if "efficiency" in parts:
+        res["efficiency"] = efficiency([c for c in args.configs.split(",") if c],
+                                       [a for a in args.agents.split(",") if a], seeds, args.episodes, args.run_dir)
+    if "sb3" in parts:
+        ours = None
+        eff = res.get("efficiency", {}).get("dqn/default")
+        steps = eff["median"]["steps"] if eff else 50_000
+        if eff:
+            runs = eff["runs"]
+            mid = sorted(runs, key=lambda r: r["steps"])[len(runs) // 2]
+            ours = {"success": mid["best_success"] or 0.0, "wall_s": mid["wall_s"]}
+        res["sb3"] = sb3(steps, ours)
+    if "throughput" in parts:
+        res["throughput"] = throughput(args.throughput_seconds)
+    print(json.dumps(res, indent=1))
+    if args.json:
+        from rlnav.runtime import atomic_write
+        atomic_write(args.json, json.dumps(res, indent=1))
+    return 0
