@@ -65,9 +65,9 @@ class TEBPlanner(LocalPlanner):
         "max_obstacles": 2,             # obstacles whose sides are explored (2^k seeds)
         "cluster_gap": 0.3,             # m between scan points of one obstacle
         "keypoint_offset": 0.3,         # m beyond an obstacle's side for a keypoint (+ radius)
-        "selection_hysteresis": 0.5,    # the current class's cost is scaled by this when choosing
-        "switching_blocking": 20,       # cycles (2 s at 10 Hz) a newly chosen class is kept if feasible
-        "obstacle_points": 100,         # scan points kept (0.1 m voxel filter, nearest first)
+        "selection_hysteresis": 0.85,   # the current class's cost is scaled by this when choosing
+        "switching_blocking": 0,        # cycles a newly chosen class is kept if feasible (teb default 0)
+        "obstacle_points": 150,         # scan points kept (0.1 m voxel filter, nearest first)
         "feasibility_poses": 5,         # teb feasibility_check_no_poses
         "shadow_depth": 0.5,            # m: unseen space right behind a return counts as occupied
     }
