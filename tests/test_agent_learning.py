@@ -140,8 +140,9 @@ def _trained_learner(cfg, steps=300):
     L = Learner(cfg)
     rng = np.random.default_rng(0)
     for i in range(steps):
-        L.ingest("w", rng.uniform(0, 3, 14).astype(np.float32), int(rng.integers(3)), float(rng.normal()),
-                 rng.uniform(0, 3, 14).astype(np.float32), False, i % 50 == 49)
+        D = L.obs_dim
+        assert L.ingest("w", rng.uniform(0, 3, D).astype(np.float32), int(rng.integers(3)), float(rng.normal()),
+                        rng.uniform(0, 3, D).astype(np.float32), False, i % 50 == 49)
         L.train()
     L.episodes, L.stage = 6, 1
     return L
