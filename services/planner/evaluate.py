@@ -359,8 +359,15 @@ def run_paper(args, logs) -> int:
                       f"({time.time() - t0:.0f} s wall)", flush=True)
     finally:
         kids.stop()
-    order = {p: i for i, p in enumerate(planners)}
-    results.sort(key=lambda r: (rows.index(r["scenario"]), order[r["planner"]]))
+    # the table covers every row and planner evaluated into this folder (runs may be split up)
+    done = {(r["scenario"], r["planner"]) for r in results}
+    for row in PAPER_ROWS:
+        for planner in PAPER_PLANNERS:
+            f = out / "json" / f"{row}_{planner}.json"
+            if (row, planner) not in done and f.exists():
+                results.append(json.loads(f.read_text()))
+    results.sort(key=lambda r: (PAPER_ROWS.index(r["scenario"]) if r["scenario"] in PAPER_ROWS else 99,
+                                PAPER_PLANNERS.index(r["planner"])))
     cmd = "rlnav eval --paper" + (f" --runs {args.runs}" if args.runs else "") + f" --seed {args.seed}" + \
           (" --replan" if args.replan else "")
     md = f"Command: `{cmd}`\n\n" + markdown_table(results) + "\n"
