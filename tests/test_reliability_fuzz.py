@@ -226,9 +226,6 @@ def test_planner_survives_fuzz_of_its_subscribers_and_keeps_its_control_rate(rou
         assert during >= 0.5 * before and after >= 0.7 * before, (before, during, after)
 
 
-@pytest.mark.xfail(strict=True, reason="found by this suite: a goal far outside the world (fuzzed 1e308) makes the "
-                   "planner's global plan allocate an impossible grid; the ValueError escapes the planner's poll "
-                   "and kills it (services/planner/service.py _take_goal); remove this mark with the fix")
 def test_planner_survives_far_goals(router, procs):
     pytest.importorskip("services.planner.service")
     keys = RobotKeys("robot0")

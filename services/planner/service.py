@@ -10,7 +10,8 @@ only moves messages.
 - ``--lockstep``: one command per new scan (a repeated scan, which the sim sends while it waits for
   a command, is answered again), ages on the sim's clock (the stamps).
 - A goal that lies on the current plan just says where the plan's next goal is; any other goal is a
-  bare goal, planned for from the robot's pose by ``services.sim.global_planner``.
+  bare goal, planned for from the robot's pose by ``services.sim.global_planner`` (straight: the
+  planner holds no map); one more than 1 km away is dropped and counted.
 - ``--replan``: global replanning around what the scan sees, every ``--replan-period`` seconds (off
   by default, as in the paper: the box is not in the map).
 - ``rlnav/<robot>/estop``: msgpack ``{"stop": bool}``.
@@ -34,6 +35,7 @@ from services.sim import global_planner
 
 STATE_PERIOD_S = 0.5          # planner/state at 2 Hz
 LOCKSTEP_REPEAT_S = 0.4       # answer a repeated scan (same stamp) after this much wall time
+MAX_GOAL_DISTANCE_M = 1000.0  # a bare goal farther than this is refused (a local planner's plan, not a road trip)
 
 
 def replan_around(plan_kind: str, pose, goal, points: np.ndarray, radius: float, margin: float = 0.15):
@@ -105,11 +107,11 @@ class PlannerNode:
         for key, payload in b["plan"].drain():
             p = self._decode("plan", key, payload, msg.decode_path)
             if p is not None:
-                self._take_plan(p.points)
+                self._guarded(key, self._take_plan, p.points)
         for key, payload in b["goal"].drain():
             g = self._decode("goal", key, payload, msg.decode_goal)
             if g is not None:
-                self._take_goal((g.x, g.y))
+                self._guarded(key, self._take_goal, (g.x, g.y))
         for key, payload in b["odom"].drain():
             o = self._decode("odom", key, payload, msg.decode_odom)
             if o is not None:
@@ -120,6 +122,14 @@ class PlannerNode:
             if s is not None:
                 self.scan, self.scan_rx, new_scan = s, time.monotonic(), True
         return new_scan
+
+    def _guarded(self, key, fn, arg) -> None:
+        """A plan or goal that cannot be used is dropped and counted; it never stops the server."""
+        try:
+            fn(arg)
+        except (ValueError, ArithmeticError, MemoryError, global_planner.NoPathError) as e:
+            self.goal = None
+            self.bus.count_drop(key, e)
 
     def _take_plan(self, points) -> None:
         if self.sim_plan is not None and len(points) == len(self.sim_plan) and np.allclose(points, self.sim_plan):
@@ -141,8 +151,13 @@ class PlannerNode:
             self.goal = None                     # plan once we know where we are
             return
         start = (self.odom.x, self.odom.y)
-        bounds = (tuple(np.minimum(start, goal) - 3.0), tuple(np.maximum(start, goal) + 3.0))
-        plan = global_planner.plan("navfn", bounds, [], [start, goal], inflation=self.core.profile.radius)
+        if math.hypot(goal[0] - start[0], goal[1] - start[1]) > MAX_GOAL_DISTANCE_M:
+            self.bus.count_drop(self.keys.goal, ValueError(
+                f"goal ({goal[0]:.3g}, {goal[1]:.3g}) is more than {MAX_GOAL_DISTANCE_M:g} m away; ignored"))
+            self.goal = None
+            return
+        # The planner holds no map (walls are the sim's): on free space navfn's path is the straight one.
+        plan = global_planner.plan("straight", None, [], [start, goal], inflation=self.core.profile.radius)
         self.sim_plan = plan
         self.core.set_plan(plan, [self.goal])
 
