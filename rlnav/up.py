@@ -51,7 +51,7 @@ def run(args) -> int:
             sup.start("dashboard", rlnav_argv("dashboard", "--port", str(args.port),
                                               "--db", os.path.join(args.data, "dashboard.sqlite"), *conn))
         if not args.no_train and _have("services.trainer.service"):
-            targs = ["trainer", "--agent", args.agent, "--checkpoint-dir", os.path.join(args.data, "trainer"), *conn]
+            targs = ["trainer", "--agent", args.agent, "--run-dir", os.path.join(args.data, "trainer"), *conn]
             if model:
                 targs += ["--init-model", model]
             sup.start("trainer", rlnav_argv(*targs))
@@ -66,8 +66,6 @@ def run(args) -> int:
             pargs = ["planner", "--planner", args.planner or args.agent, "--robot", "robot0", *conn]
             if model:
                 pargs += ["--model", model]
-            if not args.no_train:
-                pargs.append("--follow-weights")
             if args.lockstep_robot:
                 pargs.append("--lockstep")
             sup.start("planner", rlnav_argv(*pargs))
