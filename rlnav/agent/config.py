@@ -158,18 +158,26 @@ def paper() -> TrainConfig:
 
 
 def default() -> TrainConfig:
-    """Chosen from the measurements in docs/agents.md."""
-    return TrainConfig(double=True, n_step=3, huber=True, encoding=EncodingConfig(goal_features=True),
-                       reward=RewardConfig(progress_weight=1.0, step_cost=0.1, stall_time=10.0))
+    """Chosen from the measurements in docs/agents.md: Double DQN, 3-step returns, Huber loss, the goal's
+    distance and bearing in the state, unquantised values for the network, a progress reward with a
+    step cost, the stall end, and training on train_stage2 directly."""
+    return TrainConfig(double=True, n_step=3, huber=True,
+                       encoding=EncodingConfig(goal_features=True, quantise=False),
+                       reward=RewardConfig(progress_weight=1.0, step_cost=0.1, stall_time=10.0),
+                       curriculum=("train_stage2",))
 
 
 PRESETS = {"paper": paper, "default": default}
 
 
 def preset(name: str, agent: str = "dqn") -> TrainConfig:
+    """A named configuration for ``agent``; a Q-table needs the quantised state, whatever the preset."""
     if name not in PRESETS:
         raise ValueError(f"unknown configuration {name!r}; known: {', '.join(PRESETS)}")
-    return PRESETS[name]().replace(agent=agent)
+    cfg = PRESETS[name]().replace(agent=agent)
+    if agent == "qlearning" and not cfg.encoding.quantise:
+        cfg = cfg.replace(encoding=dataclasses.replace(cfg.encoding, quantise=True))
+    return cfg
 
 
 def field_docs(cls=TrainConfig) -> dict[str, str]:

@@ -278,6 +278,19 @@ class Learner:
             m.qkeys, m.qvalues = self.qtable.arrays()
         return m
 
+    def init_from(self, model: ModelFile) -> None:
+        """Warm start from a model file (same agent, encoding, actions and network), else ModelError."""
+        if model.agent != self.cfg.agent or model.encoding != self.cfg.encoding or \
+                model.actions.table != self.actions.table:
+            raise ModelError(f"model: a {model.agent} model of another encoding or action set than this run's")
+        if self.dqn is not None:
+            if model.network.to_dict() != self.dqn.spec.to_dict():
+                raise ModelError(f"model: network {model.network.to_dict()} is not this run's {self.dqn.spec.to_dict()}")
+            self.dqn.q.load_numpy(model.params)
+            self.dqn.target.load_numpy(model.params)
+        else:
+            self.qtable.load_arrays(model.qkeys, model.qvalues)
+
     # ------------------------------------------------------------ checkpoints
 
     def checkpoint(self, extra: dict | None = None, with_buffer: bool = False) -> bytes:

@@ -26,7 +26,7 @@ import sys
 import time
 
 from rlnav.agent.config import TrainConfig
-from rlnav.agent.model import ModelError
+from rlnav.agent.model import ModelError, ModelFile
 from rlnav.bus import Bus, TrainerKeys, add_bus_args
 from rlnav.messages import DecodeError, pack, unpack
 from rlnav.runtime import set_torch_threads, stop_on_signals
@@ -175,11 +175,19 @@ class TrainerNode:
         if not got and not did:
             time.sleep(0.002)
 
-    def loop(self, stop) -> None:
+    def loop(self, stop, stay: bool = False) -> None:
+        """Train until the run is done (or ``stop``); ``stay``: then keep publishing the final status and
+        weights until ``stop`` (a service stays up until it is told to stop)."""
         self.publish_status()
         while not stop.is_set() and not self.run.done():
             self.step()
         self.finish("stopped" if stop.is_set() else "finished")
+        while stay and not stop.is_set():
+            self.ingest()            # drain, count nothing: the run is over
+            self.publish_status()
+            if time.monotonic() - self._weights_at >= 10.0:
+                self.publish_weights()
+            stop.wait(1.0)
 
     def finish(self, state: str) -> None:
         if self.state != "running":
@@ -212,7 +220,10 @@ def add_arguments(p) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a configuration field (see rlnav train --help-config)")
     p.add_argument("--stop-at-target", action="store_true")
-    p.add_argument("--run-dir", default="runs/trainer", help="episode log, checkpoint and best model (resumed from)")
+    p.add_argument("--run-dir", "--checkpoint-dir", dest="run_dir", default="runs/trainer",
+                   help="episode log, checkpoint and best model (resumed from)")
+    p.add_argument("--init-model", default=None,
+                   help="start a fresh run from this model file's weights (same encoding, actions and network)")
     p.add_argument("--out", default=None, help="best model (default RUN_DIR/best.rlnav)")
     p.add_argument("--fresh", action="store_true", help="ignore a checkpoint in RUN_DIR")
     p.add_argument("--checkpoint-every", type=int, default=1000, help="updates between two checkpoints")
@@ -240,6 +251,9 @@ def run(args) -> int:
             L = run.learner
             print(f"[rlnav] trainer: resumed run {run.run_id} from {files.ckpt_path} at episode {L.episodes}, "
                   f"{L.updates} updates", flush=True)
+        elif args.init_model:
+            run.learner.init_from(ModelFile.load(args.init_model))
+            print(f"[rlnav] trainer: starting from the weights of {args.init_model}", flush=True)
     except ModelError as e:
         print(f"rlnav trainer: refused {e}", file=sys.stderr)
         return 2
@@ -249,7 +263,7 @@ def run(args) -> int:
         print(f"[rlnav] trainer {node.run.run_id}: {cfg.agent} ({args.config}), {cfg.episodes} episodes, "
               f"run dir {files.dir}", flush=True)
         try:
-            node.loop(stop)
+            node.loop(stop, stay=True)
         finally:
             node.close()
         L = node.run.learner
