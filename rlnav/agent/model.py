@@ -20,6 +20,7 @@ what a file holds.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import subprocess
@@ -37,6 +38,7 @@ from rlnav.agent.encoding import EncodingConfig, Encoder
 from rlnav.agent.reward import RewardConfig
 from rlnav.profile import RobotProfile
 
+LEARNING_CODE = ("rlnav/agent", "services/trainer", "services/sim/gym_env.py", "services/sim/world.py")
 FORMAT = "rlnav-model"
 FORMAT_VERSION = 1
 AGENTS = ("dqn", "qlearning")
@@ -47,11 +49,18 @@ class ModelError(ValueError):
     """A model file (or checkpoint) that cannot be used as it is; the message says why."""
 
 
+@functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """``rlnav <version>`` plus the git commit when run from a checkout."""
+    """``rlnav <version>`` plus the git commit when run from a checkout (``.dirty`` when the code that
+    learns and simulates differs from that commit); once per process, as the loaded code is fixed."""
+    here = Path(__file__).resolve().parents[2]
     try:
-        sha = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=Path(__file__).parent,
-                             capture_output=True, text=True, timeout=2).stdout.strip()
+        sha = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here, capture_output=True,
+                             text=True, timeout=2).stdout.strip()
+        if sha:
+            dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", *LEARNING_CODE], cwd=here,
+                                   capture_output=True, timeout=5).returncode == 1
+            sha += ".dirty" if dirty else ""
     except (OSError, subprocess.SubprocessError):
         sha = ""
     return f"rlnav {__version__}" + (f"+g{sha}" if sha else "")
