@@ -242,9 +242,6 @@ def test_planner_survives_far_goals(router, procs):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="found by this suite: a transitions batch whose 'n' or 'dim' is inf raises "
-                   "OverflowError (not a ValueError) in services/trainer/wire.py decode_batch (int(m['n'])) and kills "
-                   "the trainer; remove this mark with the fix")
 def test_trainer_survives_fuzz_of_its_transitions_and_keeps_learning(router, procs, tmp_path):
     wire = pytest.importorskip("services.trainer.wire")
     import numpy as np
