@@ -1,7 +1,8 @@
 """``rlnav bench planner``: decision time per plugin in process, and scan-to-cmd_vel latency between
 processes over Zenoh at 10 Hz and 100 Hz.
 
-Decision time: each plugin's ``compute_velocity`` (and the whole core step with the safety layer) on
+Decision time: each plugin's ``compute_velocity`` (wall and this thread's CPU time, which a busy
+machine inflates less), and the whole core step with the safety layer, on
 real PyBullet scans of scenario 1b, from poses before, beside and past the box. The learned plugins use
 ``models/<agent>_default.rlnav`` when present, otherwise weights drawn at random in the same network
 (inference costs the same; said in the output). Latency: a real router and ``rlnav planner --lockstep``
@@ -12,6 +13,7 @@ the arrival of its cmd_vel.
 from __future__ import annotations
 
 import math
+import os
 import time
 from pathlib import Path
 
@@ -69,19 +71,23 @@ def decision_times(plugins, n: int, tmp: Path) -> list[dict]:
         model, note = (model_for(name, tmp) if name in ("dqn", "qlearning") else (None, ""))
         core = PlannerCore(name, PROFILES["burger_sim"], model=model)
         core.set_plan(world.plan, world.goals)
-        plug, core_t = [], []
+        plug, core_t, cpu = [], [], []
         for i in range(n + 10):
             pose, scan = scans[i % len(scans)]
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             core.plugin.compute_velocity(pose, (0.5, 0.0), scan)
             t1 = time.perf_counter()
+            c1 = time.thread_time()
             core.compute(scan.stamp, pose, (0.5, 0.0), scan)
             t2 = time.perf_counter()
             if i >= 10:
                 plug.append(t1 - t0)
                 core_t.append(t2 - t1)
+                cpu.append(c1 - c0)
         out.append({"plugin": name, "p50_us": pct(plug, 50), "p99_us": pct(plug, 99),
-                    "core_p50_us": pct(core_t, 50), "core_p99_us": pct(core_t, 99), "note": note})
+                    "core_p50_us": pct(core_t, 50), "core_p99_us": pct(core_t, 99),
+                    "cpu_p50_us": pct(cpu, 50), "cpu_p99_us": pct(cpu, 99), "note": note})
     world.close()
     return out
 
@@ -155,11 +161,13 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         rows = decision_times([x for x in args.plugins.split(",") if x], args.n, tmp)
-        print("decision time in process (scn1b scans, 360 beams):")
-        print(f"  {'plugin':<10} {'p50 us':>9} {'p99 us':>9}   {'core p50':>9} {'core p99':>9}")
+        load = os.getloadavg()[0]
+        print(f"decision time in process (scn1b scans, 360 beams; load average {load:.1f} on {os.cpu_count()} CPUs):")
+        print(f"  {'plugin':<10} {'p50 us':>9} {'p99 us':>9}   {'cpu p50':>9} {'cpu p99':>9}   "
+              f"{'core p50':>9} {'core p99':>9}")
         for r in rows:
-            print(f"  {r['plugin']:<10} {r['p50_us']:>9.0f} {r['p99_us']:>9.0f}   {r['core_p50_us']:>9.0f} "
-                  f"{r['core_p99_us']:>9.0f}   {r['note']}")
+            print(f"  {r['plugin']:<10} {r['p50_us']:>9.0f} {r['p99_us']:>9.0f}   {r['cpu_p50_us']:>9.0f} "
+                  f"{r['cpu_p99_us']:>9.0f}   {r['core_p50_us']:>9.0f} {r['core_p99_us']:>9.0f}   {r['note']}")
         planner = args.latency_planner
         model = model_for(planner, tmp)[0] if planner in ("dqn", "qlearning") else None
         lat = latency(planner, model, [float(x) for x in args.rates.split(",")], args.seconds)
