@@ -247,13 +247,15 @@ def plot_result(result: dict, path: Path) -> None:
     tmax = max((r["trajectory"][-1][0] for r in runs if r["trajectory"]), default=1.0) or 1.0
     cmap = plt.get_cmap("Reds")
     if runs:
-        for ob in runs[0]["obstacles"]:
-            sx, sy = ob["size"][:2]
-            track = ob["track"]
-            step = max(1, len(track) // 25)
-            for t, x, y in track[::step] + [track[-1]]:
-                ax.add_patch(Rectangle((x - sx / 2, y - sy / 2), sx, sy, fill=False, lw=0.8,
-                                       ec=cmap(0.25 + 0.75 * t / tmax), alpha=0.8))
+        per = max(4, 25 // len(runs))           # box outlines per run: each run draws its own boxes
+        for r in runs:
+            for ob in r["obstacles"]:
+                sx, sy = ob["size"][:2]
+                track = ob["track"]
+                step = max(1, len(track) // per)
+                for t, x, y in track[::step] + [track[-1]]:
+                    ax.add_patch(Rectangle((x - sx / 2, y - sy / 2), sx, sy, fill=False, lw=0.7,
+                                           ec=cmap(0.25 + 0.75 * t / tmax), alpha=0.6))
         plan = runs[0]["planned_path"]
         ax.plot([p[0] for p in plan], [p[1] for p in plan], "b-", lw=2, label="global path")
         for g in runs[0]["goals"]:
