@@ -12,6 +12,10 @@
   (train_stage2, the same state and actions) for as many environment steps as our median default run
   took, then 100 greedy runs on the same evaluation seeds: its success rate and wall-clock beside ours,
   as ratios, measured in this one run.
+- ``simreal``: each sim-to-real randomisation (lidar noise and dropped beams, one period of latency,
+  odometry drift, the profile's limits varied) trained into the default configuration (one seed): what
+  it costs (episodes and wall-clock to 90% on the clean stage) and what it buys (greedy success over
+  100 runs on the matching perturbed world, beside the plain default model's on the same world).
 - ``throughput``: transitions per second the trainer ingests over Zenoh from K = 1 and K = 2 worker
   processes (updates off, so the figure is the bus and the decoding), and gradient updates per second
   of the learner on a full buffer (batch 64 and the configured one).
@@ -29,12 +33,16 @@ import numpy as np
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--parts", default="efficiency,sb3,throughput", help="comma-separated: efficiency, sb3, throughput")
+    p.add_argument("--parts", default="efficiency,sb3,throughput",
+                   help="comma-separated: efficiency, sb3, simreal, throughput")
     p.add_argument("--configs", default="default,paper")
     p.add_argument("--agents", default="dqn,qlearning")
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--episodes", type=int, default=None, help="episode budget of each run (default 600 / 1200)")
     p.add_argument("--throughput-seconds", type=float, default=20.0)
+    p.add_argument("--simreal", default=",".join(SIMREAL), help="randomisations to measure (simreal part)")
+    p.add_argument("--baseline-model", default="models/dqn_default.rlnav",
+                   help="the plain default model the randomised ones are compared with (simreal part)")
     p.add_argument("--run-dir", default="runs/bench-train")
     p.add_argument("--json", default=None, help="write every figure here")
 
@@ -110,6 +118,55 @@ def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
         + (f"; ours {ours['success']:.0%} in {ours['wall_s']:.0f} s" if ours else ""))
     env.close()
     return res
+
+
+# randomisation while training (TrainConfig fields) -> the perturbed world it is evaluated on
+SIMREAL = {
+    "lidar": ({"lidar_noise": 0.03, "lidar_dropout": 0.1}, {"lidar": {"noise_std": 0.03, "dropout": 0.1}}),
+    "latency": ({"latency_steps": 1}, {"perturbation": {"latency_steps": 1}}),
+    "odom_drift": ({"odom_drift": 0.05}, {"perturbation": {"odom_drift": 0.05}}),
+    "limits": ({"limit_scale": (0.5, 1.0)}, {"perturbation": {"limit_scale": (0.5, 0.7)}}),
+}
+
+
+def _perturbed(world: dict):
+    from services.sim.world import LidarConfig, Perturbation
+    lidar = LidarConfig(**world["lidar"]) if "lidar" in world else None
+    pert = Perturbation(**world["perturbation"]) if "perturbation" in world else None
+    return lidar, pert
+
+
+def simreal(which, seed, episodes, run_dir, baseline_model: str | None, say=print) -> dict:
+    from rlnav.agent.config import preset
+    from rlnav.agent.model import ModelFile
+    from services.trainer.learning import Evaluator
+    from services.trainer.train import train_in_process
+    base_cfg = preset("default").replace(seed=seed, episodes=episodes or 600, stop_at_target=True)
+    out = {}
+    baseline = None
+    if baseline_model is None:
+        s = train_in_process(base_cfg, f"bench-simreal-none-s{seed}", f"{run_dir}/simreal-none-s{seed}", None,
+                             progress=False, say=say)
+        baseline_model = s["out"]
+        out["none"] = {"episodes": (s["solved"] or {}).get("episode"), "wall_s": (s["solved"] or {}).get("wall_s")}
+    baseline = ModelFile.load(baseline_model)
+    for name in which:
+        train_kw, world = SIMREAL[name]
+        cfg = base_cfg.replace(**train_kw)
+        s = train_in_process(cfg, f"bench-simreal-{name}-s{seed}", f"{run_dir}/simreal-{name}-s{seed}", None,
+                             progress=False, say=say)
+        lidar, pert = _perturbed(world)
+        ev = Evaluator(base_cfg, lidar=lidar, perturbation=pert)
+        robust = ev.evaluate(ModelFile.load(s["out"]), "train_stage2", 100)["success"]
+        plain = ev.evaluate(baseline, "train_stage2", 100)["success"]
+        ev.close()
+        out[name] = {"train": train_kw, "eval_world": world, "episodes_to_90": (s["solved"] or {}).get("episode"),
+                     "wall_s_to_90": (s["solved"] or {}).get("wall_s"), "best_clean_success": s["best"].get("success"),
+                     "perturbed_success_randomised": robust, "perturbed_success_plain": plain}
+        say(f"[bench] sim-to-real {name}: trained with {train_kw}: 90% at episode "
+            f"{out[name]['episodes_to_90']} ({out[name]['wall_s_to_90']} s); on {world}: {robust:.0%} vs the plain "
+            f"model's {plain:.0%}")
+    return out
 
 
 def throughput(seconds: float, say=print) -> dict:
@@ -189,6 +246,10 @@ def run(args) -> int:
             mid = sorted(runs, key=lambda r: r["steps"])[len(runs) // 2]
             ours = {"success": mid["best_success"] or 0.0, "wall_s": mid["wall_s"]}
         res["sb3"] = sb3(steps, ours)
+    if "simreal" in parts:
+        import os
+        base = args.baseline_model if args.baseline_model and os.path.exists(args.baseline_model) else None
+        res["simreal"] = simreal([x for x in args.simreal.split(",") if x], seeds[0], args.episodes, args.run_dir, base)
     if "throughput" in parts:
         res["throughput"] = throughput(args.throughput_seconds)
     print(json.dumps(res, indent=1))

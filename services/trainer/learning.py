@@ -405,35 +405,38 @@ class Evaluator:
 
     STALL_S = 15.0
 
-    def __init__(self, cfg: TrainConfig, through_planner: bool = True):
+    def __init__(self, cfg: TrainConfig, through_planner: bool = True, lidar: LidarConfig | None = None,
+                 perturbation: Perturbation | None = None):
+        """``lidar`` and ``perturbation``: evaluate on a perturbed world (default: the clean one)."""
         self.cfg = cfg
         self.envs: dict[str, NavCore] = {}
         self.through_planner = through_planner
+        self.lidar, self.perturbation = lidar, perturbation
 
     def env(self, scenario: str) -> NavCore:
         if scenario not in self.envs:
-            self.envs[scenario] = NavCore(env_config(self.cfg, scenario, train=False))
+            ec = env_config(self.cfg, scenario, train=False)
+            if self.lidar is not None:
+                ec.lidar = self.lidar
+            if self.perturbation is not None:
+                ec.perturbation = self.perturbation
+            self.envs[scenario] = NavCore(ec)
         return self.envs[scenario]
 
-    def _driver(self, model: ModelFile, env: NavCore):
+    def _driver(self, model: ModelFile, env: NavCore, through_planner: bool):
         """(reset(), command() -> (v, w)) for one model."""
-        if self.through_planner:
-            try:
-                from services.planner.core import PlannerCore
-            except ImportError:
-                PlannerCore = None
-            if PlannerCore is not None:
-                core = PlannerCore(model.agent, env.world.base_profile, model=model,
-                                   core_params={"control_period": env.cfg.dt,
-                                                "goal_tolerance": env.scenario.goal_tolerance})
+        if through_planner:
+            from services.planner.core import PlannerCore
+            core = PlannerCore(model.agent, env.world.base_profile, model=model,
+                               core_params={"control_period": env.cfg.dt, "goal_tolerance": env.scenario.goal_tolerance})
 
-                def reset():
-                    core.set_plan(env.world.plan, env.world.goals)
+            def reset():
+                core.set_plan(env.world.plan, env.world.goals)
 
-                def command():
-                    v, w, _ = core.compute(env.world.t, env.pose, env.vel, env.scan)
-                    return v, w
-                return reset, command
+            def command():
+                v, w, _ = core.compute(env.world.t, env.pose, env.vel, env.scan)
+                return v, w
+            return reset, command
         policy = LearnedPolicy(model, env.world.base_profile)
 
         def reset():
@@ -443,9 +446,12 @@ class Evaluator:
             return policy.command(env.pose, env.vel, env.scan)
         return reset, command
 
-    def evaluate(self, model: ModelFile, scenario: str, runs: int, on_episode=None) -> dict:
+    def evaluate(self, model: ModelFile, scenario: str, runs: int, on_episode=None, as_trained: bool = False) -> dict:
+        """``as_trained``: the bare policy under the training's own ends (the curriculum's check of what
+        the agent has learned, without the planner's safety layer to help it)."""
         env = self.env(scenario)
-        reset, command = self._driver(model, env)
+        driver = "planner" if self.through_planner and not as_trained else "policy"
+        reset, command = self._driver(model, env, driver == "planner")
         outcomes: collections.Counter = collections.Counter()
         times = []
         for i in range(runs):
@@ -454,7 +460,7 @@ class Evaluator:
             reset()
             while True:
                 v, w = command()
-                _, _, term, trunc, _ = env.step_velocity(v, w, world_ends_only=True, stall_s=self.STALL_S)
+                _, _, term, trunc, _ = env.step_velocity(v, w, world_ends_only=not as_trained, stall_s=self.STALL_S)
                 if term or trunc:
                     break
             outcomes[env.outcome] += 1
@@ -468,7 +474,7 @@ class Evaluator:
                             "rewards": [round(float(v), 5) for v in env.rewards]})
         return {"scenario": scenario, "runs": runs, "success": outcomes["reached"] / max(1, runs),
                 "mean_time_s": round(float(np.mean(times)), 2) if times else None, "outcomes": dict(outcomes),
-                "driver": "planner" if self.through_planner else "policy"}
+                "driver": driver}
 
     def close(self) -> None:
         for e in self.envs.values():
@@ -556,7 +562,7 @@ class TrainingRun:
         self.publish("episode", rec)
         if not self.last_stage:
             if L.episodes % self.cfg.stage_check_every == 0:
-                ev = self.evaluator.evaluate(L.model(), self.stage_name, self.cfg.stage_eval_runs)
+                ev = self.evaluator.evaluate(L.model(), self.stage_name, self.cfg.stage_eval_runs, as_trained=True)
                 if ev["success"] >= self.cfg.stage_success:
                     self.say(f"[rlnav] episode {L.episodes}: greedy success {ev['success']:.0%} on "
                              f"{self.stage_name}; next stage {self.cfg.curriculum[L.stage + 1]}")
