@@ -601,6 +601,13 @@ class TrainingRun:
         self.files.log(rec)
         self.publish("episode", rec)
 
+    def finish(self) -> None:
+        """At the end of training: evaluate the final weights unless that was just done, so ``out`` holds
+        the best model of the whole run (and exists even when no periodic evaluation ran)."""
+        stale = not self.evals or self.evals[-1]["episode"] != self.learner.episodes
+        if (stale and self.last_stage) or not self.files.out.exists():
+            self.evaluate()
+
     # ------------------------------------------------------------ checkpoints
 
     def checkpoint(self, with_buffer: bool = False) -> None:

@@ -193,11 +193,8 @@ class TrainerNode:
         if self.state != "running":
             return
         self.state = state
-        if state == "finished" and self.run.last_stage and (not self.run.evals or
-                                                           self.run.evals[-1]["episode"] != self.run.learner.episodes):
-            self.run.evaluate()
-        if not self.run.files.out.exists():
-            self.run.evaluate()
+        if state == "finished":          # stopped by a signal: save and go, no evaluation to wait for
+            self.run.finish()
         self.run.checkpoint()
         self.publish_weights()
         for _ in range(3):

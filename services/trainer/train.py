@@ -149,11 +149,7 @@ def train_in_process(cfg: TrainConfig, run_id: str, run_dir: str, out: str | Non
                 bar.set_postfix_str(f"{run.stage_name} eps={rec['epsilon']:.2f} {steps / el:.0f} steps/s "
                                     f"upd={L.updates} greedy={greedy}", refresh=False)
                 bar.update(1)
-        if not run.evals or run.evals[-1]["episode"] != L.episodes:
-            if run.last_stage:
-                run.evaluate()
-        if not files.out.exists():
-            run.evaluate()
+        run.finish()
     finally:
         if bar is not None:
             bar.close()
