@@ -7,8 +7,8 @@ only moves messages.
 
 - Real time: a command at the control rate, always (zeros with nothing to do, stale data, arrived).
   The age of scan and odom is measured on this machine's clock from their arrival.
-- ``--lockstep``: one command per new scan (a repeated scan, which the sim sends while it waits for
-  a command, is answered again), ages on the sim's clock (the stamps).
+- ``--lockstep``: one command per new scan once a plan is known (a repeated scan, which the sim sends
+  while it waits for a command, is answered again), ages on the sim's clock (the stamps).
 - A goal that lies on the current plan just says where the plan's next goal is; any other goal is a
   bare goal, planned for from the robot's pose by ``services.sim.global_planner`` (straight: the
   planner holds no map); one more than 1 km away is dropped and counted.
@@ -217,7 +217,9 @@ class PlannerNode:
     def run_lockstep(self, stop) -> None:
         while not stop.is_set():
             item = self.boxes["scan"].get(timeout=0.02)
-            if self.poll(item) and self.scan is not None and self.odom is not None:
+            # without a plan there is nothing to answer: zeros would only spend the run's simulated
+            # time while the plan is on its way (the sim repeats its scan until we answer)
+            if self.poll(item) and self.scan is not None and self.odom is not None and self.core.plan is not None:
                 st = self.scan.stamp
                 end = time.monotonic() + 0.05
                 while self.odom.stamp < st and time.monotonic() < end:   # its odom is on the way
