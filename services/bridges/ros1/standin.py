@@ -128,7 +128,8 @@ def main(argv=None) -> int:
         if args.lockstep:
             stepping = new_cmd.wait(LOCKSTEP_IDLE_S)   # else: repeat odom and scan, same stamp
             new_cmd.clear()
-            now = rospy.Time.from_sec(t0 + world.t + (args.period if stepping else 0.0))
+            # One formula for the stamp, so that a repeat carries exactly the same one.
+            now = rospy.Time.from_sec(t0 + round(world.t + (args.period if stepping else 0.0), 6))
             fresh = True
         else:
             next_tick += args.period
