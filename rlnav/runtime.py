@@ -21,17 +21,25 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-def atomic_write(path, data: bytes | str) -> None:
+_UMASK = os.umask(0)  # read once at import (os.umask can only be read by setting it)
+os.umask(_UMASK)
+
+
+def atomic_write(path, data: bytes | str, mode: int | None = None) -> None:
     """Write ``path`` so that a reader (or a crash) sees the old file or the new one, never half.
 
     The bytes go to a temporary file in the same folder, are fsynced, then renamed over the target.
-    Errors (disk full, read-only) propagate with the old file intact and the temporary removed."""
+    Errors (disk full, read-only) propagate with the old file intact and the temporary removed.
+    ``mode`` defaults to what ``open()`` would give (0666 less the umask); secrets pass 0o600."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if isinstance(data, str):
         data = data.encode()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    if mode is None:
+        mode = 0o666 & ~_UMASK
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()

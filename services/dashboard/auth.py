@@ -33,7 +33,7 @@ def load_or_create_token(path: Path) -> tuple[str, bool]:
     token = secrets.token_urlsafe(32)
     old = os.umask(0o077)
     try:
-        atomic_write(path, token + "\n")      # mkstemp creates the file 0600
+        atomic_write(path, token + "\n", mode=0o600)
     finally:
         os.umask(old)
     os.chmod(path, 0o600)
