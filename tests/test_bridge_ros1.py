@@ -195,12 +195,17 @@ def test_ros1_bridge_maps_both_ways(procs, router, roscore, ros_python):
 
 
 def test_ros1_bridge_survives_router_and_master_restarts(procs, tmp_path, roscore, ros_python):
-    """The Zenoh router and then the ROS master restart; the bridge carries scans again each time."""
+    """The bridge starts before the ROS master; then the Zenoh router and the master restart; the
+    bridge carries scans again each time."""
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     router = procs.start("router", "--listen", ep)
     wait_port(port)
-    procs.start("bridge", "ros1", "--connect", ep, "--profile", "burger_sim", env=roscore.env)
+    roscore.stop()              # 0. the bridge starts before the master: rospy keeps trying to register
+    bridge = procs.start("bridge", "ros1", "--connect", ep, "--profile", "burger_sim", env=roscore.env)
+    time.sleep(3.0)
+    assert bridge.poll() is None
+    roscore.start()
     robot = start_py(procs, ros_python, ["-m", "services.bridges.ros1.standin", "--scenario", "scn1b"], roscore.env)
     bus = Bus(connect=[ep])
     try:
