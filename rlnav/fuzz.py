@@ -21,6 +21,7 @@ import random
 import sys
 import time
 
+import msgpack
 import numpy as np
 
 from rlnav import messages as msg
@@ -198,7 +199,6 @@ class Fuzzer:
 
 
 def msgpack_tree(data: bytes):
-    import msgpack
     return msgpack.unpackb(data, raw=False)
 
 

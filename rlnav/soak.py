@@ -61,7 +61,8 @@ class BusWatch:
     """Counts episodes and keeps the latest status of every service, from the bus alone."""
 
     def __init__(self, bus: Bus):
-        self.trainer_episodes = 0
+        self.trainer_episodes = 0          # training episodes (the workers')
+        self.eval_episodes = 0             # the trainer's own greedy evaluation runs
         self.outcomes: collections.Counter = collections.Counter()   # robot -> outcome events
         self.status: dict[str, dict] = {}                              # key -> latest status map
         bus.on(TrainerKeys.episodes, msg.unpack, self._episode, maxsize=4096, keep_latest=False)
@@ -70,7 +71,10 @@ class BusWatch:
             bus.on(key, msg.unpack, self._status, maxsize=256)
 
     def _episode(self, key, rec) -> None:
-        self.trainer_episodes += 1
+        if rec.get("greedy") or rec.get("robot") == "eval":
+            self.eval_episodes += 1
+        else:
+            self.trainer_episodes += 1
 
     def _outcome(self, key, e: msg.Episode) -> None:
         if e.event == "outcome":
@@ -120,6 +124,7 @@ def add_soak_arguments(p) -> None:
     p.add_argument("--minutes", type=float, default=10.0, help="how long to run")
     p.add_argument("--workers", type=int, default=4, help="lockstep sim workers feeding the trainer")
     p.add_argument("--warmup", type=float, default=30.0, help="seconds before the start figures are taken")
+    p.add_argument("--sample", type=float, default=30.0, help="seconds between two RSS samples of every process")
     p.add_argument("--data", default=None, help="folder for rlnav up's data (default: a new temporary one)")
     p.add_argument("--json", default=None, help="write the figures here as JSON")
     p.add_argument("--up-arg", action="append", default=[], help="one more option for rlnav up (repeatable)")
@@ -146,11 +151,18 @@ def run_soak(args) -> int:
             start = snapshot(up.pid)
             seen.update(v["pid"] for v in start.values())
             t0, ep0, out0 = time.monotonic(), watch.trainer_episodes, sum(watch.outcomes.values())
+            ev0 = watch.eval_episodes
             end = t0 + 60.0 * args.minutes
             dead0 = supervisor_restarts(up_log)
+            series = {n: [(0.0, v["rss_mib"])] for n, v in start.items()}
+            next_sample = t0 + args.sample
             while time.monotonic() < end and up.poll() is None:
                 time.sleep(min(2.0, max(0.0, end - time.monotonic())))
                 seen.update(children_of(up.pid).values())
+                if time.monotonic() >= next_sample:
+                    next_sample += args.sample
+                    for n, v in snapshot(up.pid).items():
+                        series.setdefault(n, []).append((round(time.monotonic() - t0), v["rss_mib"]))
             restarts = supervisor_restarts(up_log) - dead0
             elapsed = time.monotonic() - t0
             final = snapshot(up.pid)
@@ -162,7 +174,9 @@ def run_soak(args) -> int:
                 "seconds": round(elapsed, 1),
                 "rss_mib": {n: {"start": start.get(n, {}).get("rss_mib"), "end": final.get(n, {}).get("rss_mib")}
                             for n in sorted(set(start) | set(final))},
+                "rss_series_mib": series,
                 "trainer_episodes": eps, "trainer_episodes_per_min": round(60.0 * eps / elapsed, 2),
+                "eval_episodes": watch.eval_episodes - ev0,
                 "robot_outcomes": outs, "robot_outcomes_per_min": round(60.0 * outs / elapsed, 2),
                 "dropped": {**watch.dropped(), "dashboard": sum((health.get("dropped") or {}).values())},
                 "dashboard_write_failures": health.get("write_failures"),
@@ -199,7 +213,13 @@ def print_report(r: dict) -> None:
         s, e = v["start"], v["end"]
         g = f"{e - s:+.1f}" if s is not None and e is not None else "-"
         print(f"  {name:<12} {s if s is None else round(s, 1)!s:>14} {e if e is None else round(e, 1)!s:>12} {g:>8}")
-    print(f"  trainer episodes: {r['trainer_episodes']} in {r['seconds']} s ({r['trainer_episodes_per_min']}/min); "
+    for name, pts in r.get("rss_series_mib", {}).items():
+        vals = [v for _, v in pts if v is not None]
+        if vals and max(vals) - min(vals) > 5.0:   # the curve of whatever grew: a plateau or a leak
+            print(f"  {name} RSS every {pts[1][0] if len(pts) > 1 else 0} s: "
+                  + " ".join(f"{v:.0f}" for v in vals))
+    print(f"  training episodes: {r['trainer_episodes']} in {r['seconds']} s ({r['trainer_episodes_per_min']}/min), "
+          f"plus {r['eval_episodes']} greedy evaluation runs; "
           f"robot0 outcomes: {r['robot_outcomes']} ({r['robot_outcomes_per_min']}/min)")
     print(f"  dropped messages: {r['dropped']}; dashboard write failures: {r['dashboard_write_failures']}")
     print(f"  restarts: {r['restarts'] or 'none'}; trainer status: {r['trainer_status']}")

@@ -470,3 +470,34 @@ def test_trainer_on_a_full_disk_says_so_without_a_traceback(router, procs, tmp_p
         assert wait_for(lambda: "No space left" in log.read_text(), 300)
         time.sleep(1.0)
         assert "Traceback" not in log.read_text()
+
+
+def test_router_restart_under_training_every_service_reconnects(up_factory):
+    """The whole system: trainer, a worker, robot0's sim and planner, the dashboard."""
+    pytest.importorskip("services.trainer.service")
+    pytest.importorskip("services.planner.service")
+    up = up_factory("--workers", "1", "--planner", "dwa", "--scenarios", "scn1b")
+    keys = RobotKeys("robot0")
+    with Bus(connect=[up.ep]) as bus:
+        status = bus.inbox("rlnav/trainer/status", maxsize=8)
+        cmds = bus.inbox(keys.cmd_vel, maxsize=4096, keep_latest=False)
+        assert wait_for(lambda: trainer_status(status, 1).get("episodes", 0) >= 5, 120), "training never started"
+        assert wait_for(lambda: cmds.drain(), 30), "the planner publishes nothing"
+        before = {k: v for k, v in up.children().items() if k != "router"}
+        ep0 = trainer_status(status)["episodes"]
+        old = up.kill9("router")
+        t0 = time.monotonic()
+        up.wait_child("router", other_than=old)
+        status.drain()
+        cmds.drain()
+        back = wait_for(lambda: (lambda st: st if st.get("episodes", 0) > ep0 + 3 else None)(trainer_status(status, 1)),
+                        60)
+        t_back = time.monotonic() - t0
+        planner_back = wait_for(lambda: len(cmds.drain()) > 5, 20)
+        after = {k: v for k, v in up.children().items() if k != "router"}
+        print(f"\nFAULT router kill -9 under training: trainer at {ep0} episodes before, "
+              f"{back['episodes'] if back else None} {t_back:.1f} s after the kill; planner commands again: "
+              f"{bool(planner_back)}; processes restarted: {[k for k in before if after.get(k) != before[k]]}")
+        assert back, "the trainer got no more episodes after the router restart"
+        assert planner_back
+        assert after == before, "a service was restarted: it should have reconnected by itself"
