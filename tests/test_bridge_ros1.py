@@ -248,8 +248,7 @@ def test_ros1_drive_scn1b_through_ros_topics(procs, router, roscore, ros_python,
                                          "--map-offset", "0.5", "-0.3", "0.0", "--lockstep",
                                          "--outcome-file", str(out_file)],
                      roscore.env)
-    planner = procs.start("planner", "--planner", "teb", "--lockstep", "--profile", "burger_sim",
-                          "--connect", router)
+    procs.start("planner", "--planner", "teb", "--lockstep", "--profile", "burger_sim", "--connect", router)
     bus = Bus(connect=[router])
     states = collect(bus, "rlnav/robot0/planner/state")
     try:

@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 import pytest
-import zenoh
 
 from rlnav import messages as msg
 from rlnav.bus import Bus

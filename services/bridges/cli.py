@@ -11,8 +11,8 @@ import argparse
 
 from rlnav.bus import add_bus_args
 from rlnav.profile import PROFILES
+from services.bridges.core import CMD_TIMEOUT_S, ROS2_LAYOUTS
 
-LAYOUTS = ("zenoh-bridge-ros2dds", "rmw_zenoh")
 
 
 def _common(p: argparse.ArgumentParser, plan_topic: str, goal_topic: str) -> None:
@@ -26,7 +26,7 @@ def _common(p: argparse.ArgumentParser, plan_topic: str, goal_topic: str) -> Non
                    help="accepted LaserScan frame (repeatable; default: any)")
     p.add_argument("--max-nan-fraction", type=float, default=0.25,
                    help="drop a scan with more NaN beams than this fraction (a faulty sensor)")
-    p.add_argument("--cmd-timeout", type=float, default=0.5,
+    p.add_argument("--cmd-timeout", type=float, default=CMD_TIMEOUT_S,
                    help="seconds without cmd_vel from the planner after which the bridge sends zeros itself")
     p.add_argument("--scan-topic", default="/scan")
     p.add_argument("--odom-topic", default="/odom")
@@ -48,7 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                     help="seconds between checks that the ROS master is the one registered with")
     r2 = sub.add_parser("ros2", help="CDR over Zenoh (zenoh-bridge-ros2dds or rmw_zenoh), e.g. Nav2 on Jazzy")
     _common(r2, plan_topic="/plan", goal_topic="/goal_pose")
-    r2.add_argument("--layout", choices=LAYOUTS, default=LAYOUTS[0], help="how ROS 2 topics map to Zenoh keys")
+    r2.add_argument("--layout", choices=ROS2_LAYOUTS, default=ROS2_LAYOUTS[0], help="how ROS 2 topics map to Zenoh keys")
     r2.add_argument("--namespace", default="", help="ROS namespace of the robot's topics (e.g. bot1)")
     r2.add_argument("--domain", type=int, default=0, help="ROS_DOMAIN_ID (rmw_zenoh layout)")
     r2.add_argument("--distro", choices=("jazzy", "humble"), default="jazzy",

@@ -24,6 +24,8 @@ from rlnav.profile import RobotProfile, get_profile
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz and on change (Zenoh does not latch), as the sim does
 CMD_TIMEOUT_S = 0.5        # no cmd_vel from the planner for this long: the bridge stops the robot itself
+# ROS 2 key layouts (services/bridges/ros2/wire.py), the first the default (DESIGN.md)
+ROS2_LAYOUTS = ("zenoh-bridge-ros2dds", "rmw_zenoh")
 STOP_REPEAT_S = 1.0        # ... and keeps sending zeros this long, then leaves /cmd_vel to others (teleop)
 
 
@@ -40,6 +42,13 @@ class BridgeConfig:
     max_nan_fraction: float = 0.25           # a scan with more NaN beams than this is a faulty sensor: dropped
     cmd_timeout: float = CMD_TIMEOUT_S       # planner silent this long: the bridge sends zeros itself
     profile: RobotProfile = field(default_factory=lambda: get_profile("turtlebot3_burger"))
+
+
+def config_from_args(args) -> BridgeConfig:
+    """The options of ``rlnav bridge ros1|ros2`` (services/bridges/cli.py) as a config."""
+    return BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame, scan_frames=tuple(args.scan_frame),
+                        max_nan_fraction=args.max_nan_fraction, cmd_timeout=args.cmd_timeout,
+                        profile=get_profile(args.profile))
 
 
 def norm_frame(f: str) -> str:

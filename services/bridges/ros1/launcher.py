@@ -6,6 +6,7 @@ there, the parsed options travelling in ``RLNAV_BRIDGE_ARGS`` (JSON), so they ar
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import sys
@@ -20,12 +21,9 @@ def args_to_json(args) -> str:
 
 
 def run(args) -> int:
-    try:
-        import rospy  # noqa: F401  (already where it imports: run here)
+    if importlib.util.find_spec("rospy") is not None:  # already where it imports: run here
         from services.bridges.ros1 import node
         return node.run(args)
-    except ImportError:
-        pass
     try:
         python = rosenv.ensure()
     except RuntimeError as e:

@@ -27,27 +27,14 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
 from rlnav import messages as msg
-from rlnav.bus import Bus, RobotKeys, connect_endpoints
-from rlnav.profile import get_profile
+from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
+from services.bridges.session import open_bus
 from services.bridges.ros1.launcher import ARGS_ENV
 
 PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
 RESTART_EXIT = 75         # never returned: the node re-executes itself instead
-
-
-def open_bus(args, stop: threading.Event, log=print) -> Bus | None:
-    """Open the Zenoh session, waiting for the router while it is not up."""
-    delay = 0.5
-    while not stop.is_set():
-        try:
-            return Bus(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode)
-        except Exception as e:  # zenoh.ZError: no router yet
-            log(f"[rlnav] bridge ros1: Zenoh not reachable ({e}); retrying in {delay:.1f}s")
-            stop.wait(delay)
-            delay = min(delay * 2, 5.0)
-    return None
 
 
 class MasterWatch:
@@ -79,10 +66,7 @@ class MasterWatch:
 class Ros1Bridge:
     def __init__(self, args, bus: Bus):
         self.args, self.bus, self.keys = args, bus, RobotKeys(args.robot)
-        cfg = core.BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame,
-                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction, cmd_timeout=args.cmd_timeout,
-                                profile=get_profile(args.profile))
-        self.core = core.BridgeCore(cfg)
+        self.core = core.BridgeCore(core.config_from_args(args))
         self.lock = threading.Lock()          # rospy runs each subscription on its own thread
         self.cmd_pub = rospy.Publisher(args.cmd_topic, RosTwist, queue_size=1)
         self.status_pub = rospy.Publisher(args.status_topic, String, queue_size=4, latch=True)
@@ -178,7 +162,7 @@ def run(args) -> int:
     stop = stop_on_signals()
     # Our own signal handlers: rospy's would end the process without a last zero command.
     rospy.init_node(args.node_name, anonymous=False, disable_signals=True)
-    bus = open_bus(args, stop, log=rospy.loginfo)
+    bus = open_bus(lambda: Bus.from_args(args), stop, "bridge ros1", log=rospy.loginfo)
     if bus is None:
         return 0
     bridge = Ros1Bridge(args, bus)

@@ -36,11 +36,9 @@ from rlnav.profile import PROFILES, get_profile
 from rlnav.runtime import atomic_write, stop_on_signals
 from rlnav.scenario import load_scenario
 from services.bridges.core import Transform2D
-from services.sim.service import RunRecorder
+from services.sim.service import CMD_TIMEOUT_S, LOCKSTEP_IDLE_S, RunRecorder
 from services.sim.world import LidarConfig, World
 
-CMD_TIMEOUT_S = 0.5
-LOCKSTEP_IDLE_S = 0.5
 
 
 def quat(yaw: float) -> Quaternion:

@@ -16,26 +16,13 @@ import time
 import zenoh
 
 from rlnav import messages as msg
-from rlnav.bus import Bus, RobotKeys, connect_endpoints
-from rlnav.profile import get_profile
+from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
+from services.bridges.session import open_bus
 from services.bridges.ros2 import wire
 
 PERIOD_S = 0.1
-
-
-def open_bus(connect, listen, mode, stop: threading.Event, what: str) -> Bus | None:
-    """Open a Zenoh session, waiting for the router while it is not up."""
-    delay = 0.5
-    while not stop.is_set():
-        try:
-            return Bus(connect=connect, listen=listen, mode=mode)
-        except Exception as e:  # zenoh.ZError: nothing to connect to yet
-            print(f"[rlnav] bridge ros2: {what} Zenoh not reachable ({e}); retrying in {delay:.1f}s", flush=True)
-            stop.wait(delay)
-            delay = min(delay * 2, 5.0)
-    return None
 
 
 class Ros2Bridge:
@@ -43,10 +30,7 @@ class Ros2Bridge:
 
     def __init__(self, args, bus: Bus, ros: Bus):
         self.args, self.bus, self.ros, self.keys = args, bus, ros, RobotKeys(args.robot)
-        cfg = core.BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame,
-                                scan_frames=tuple(args.scan_frame), max_nan_fraction=args.max_nan_fraction, cmd_timeout=args.cmd_timeout,
-                                profile=get_profile(args.profile))
-        self.core = core.BridgeCore(cfg)
+        self.core = core.BridgeCore(core.config_from_args(args))
         self.lock = threading.Lock()
         self.codec = wire.Codec(args.distro)
         self.layout = wire.Layout(args.layout, self.codec, args.domain, args.namespace, args.node_name,
@@ -199,12 +183,12 @@ def run(args) -> int:
         print(f"rlnav bridge ros2: {e}", file=sys.stderr)
         return 2
     stop = stop_on_signals()
-    bus = open_bus(connect_endpoints(args.connect), args.listen, args.mode, stop, "rlnav")
+    bus = open_bus(lambda: Bus.from_args(args), stop, "bridge ros2")
     if bus is None:
         return 0
     ros = bus
     if args.ros_connect:
-        ros = open_bus(args.ros_connect, [], "client", stop, "ROS 2")
+        ros = open_bus(lambda: Bus(connect=args.ros_connect, mode="client"), stop, "bridge ros2 (ROS side)")
         if ros is None:
             bus.close()
             return 0

@@ -21,7 +21,9 @@ from dataclasses import dataclass
 
 from rosbags.typesys import Stores, get_typestore
 
-LAYOUTS = ("zenoh-bridge-ros2dds", "rmw_zenoh")
+from services.bridges.core import ROS2_LAYOUTS
+
+LAYOUTS = ROS2_LAYOUTS
 STORES = {"jazzy": Stores.ROS2_JAZZY, "humble": Stores.ROS2_HUMBLE}
 ADMIN_SPACE = "@ros2_lv"
 # rmw_zenoh's compact QoS for the default profile: reliable, volatile, keep last 10.
