@@ -262,3 +262,21 @@ def test_ros1_drive_scn1b_through_ros_topics(procs, router, roscore, ros_python,
     assert res["record"]["min_clearance_m"] > 0.0 and res["time_s"] < 120.0
     print(f"scn1b over ROS 1: {res['outcome']} in {res['time_s']:.1f} s, path {res['path_length_m']:.2f} m, "
           f"min clearance {res['min_clearance_m']:.3f} m, statuses {statuses}")
+
+
+@pytest.mark.slow
+def test_ros1_drive_scn1b_real_time_turtlebot3_limits(procs, router, roscore, ros_python, tmp_path):
+    """The same drive in real time, as on the robot: the real Burger's limits (turtlebot3_burger,
+    0.22 m/s), the planner at its 10 Hz rate, the bridge's default watchdog. Slow (a minute or more),
+    and it needs a machine where TEB keeps up with its period."""
+    out_file = tmp_path / "outcome.json"
+    procs.start("bridge", "ros1", "--connect", router, "--profile", "turtlebot3_burger", env=roscore.env)
+    robot = start_py(procs, ros_python, ["-m", "services.bridges.ros1.standin", "--scenario", "scn1b",
+                                         "--profile", "turtlebot3_burger", "--outcome-file", str(out_file)],
+                     roscore.env)
+    procs.start("planner", "--planner", "teb", "--profile", "turtlebot3_burger", "--connect", router)
+    text, _ = robot.communicate(timeout=200)
+    res = json.loads(out_file.read_text())
+    assert res["outcome"] == "reached", (res["outcome"], text[-2000:])
+    print(f"scn1b over ROS 1, real time, turtlebot3_burger: {res['outcome']} in {res['time_s']:.1f} s, "
+          f"path {res['path_length_m']:.2f} m, min clearance {res['min_clearance_m']:.3f} m")
