@@ -117,12 +117,16 @@ def test_router_restart_every_service_reconnects_by_itself(up_factory):
         # the lockstep sim repeats its last scan every 0.5 s: the driver gets going again by itself
         drv.wait_first(30)
         resumed = time.monotonic() - t0
+        stalls = drv.stalls
+        drv.drive(1.0)   # the first commands may meet routes not yet rebuilt: a stall of 1 s each
+        settle_stalls = drv.stalls - stalls
         steps = drv.drive(2.0)
         pose0 = (robot_api(client) or {}).get("pose")
         drv.drive(2.0)
         pose1 = wait_for(lambda: (robot_api(client) or {}).get("pose") != pose0 and robot_api(client)["pose"], 10)
         after = {k: v for k, v in up.children().items() if k != "router"}
-        print(f"\nFAULT router kill -9: driving again {resumed:.1f} s after the kill, {steps} steps in 2 s; "
+        print(f"\nFAULT router kill -9: first scan {resumed:.1f} s after the kill, {settle_stalls} lost command(s) "
+              f"in the first second, then {steps} steps in 2 s; "
               f"dashboard live pose moved {pose0} -> {pose1}")
         assert steps > 20
         assert pose1, "the dashboard's live view did not follow the robot after the router restart"
@@ -362,14 +366,21 @@ def test_planner_killed_the_base_stops_and_drives_again_when_it_returns(up_facto
             return max(vs[-3:]) if vs else None
 
         assert wait_for(lambda: (speed_after(0.5) or 0) > 0.05, 90), "robot0 never drove"
+        odoms.drain()
         old = up.kill9("planner")
         t0 = time.monotonic()
-        still = speed_after(1.0)   # the sim's watchdog stops the base 0.5 s after the last command
+        speeds = []   # (seconds after the kill, |v|) until a new planner process exists
+        while up.children().get("planner", old) == old and time.monotonic() - t0 < 10:
+            it = odoms.get(timeout=0.2)
+            if it:
+                speeds.append((time.monotonic() - t0, abs(m.decode_odom(it[1]).v)))
+        stop_at = next((t for t, v in speeds if v < 0.01), None)
+        still = min((v for t, v in speeds if t > 0.5), default=None)
         up.wait_child("planner", other_than=old)
         again = wait_for(lambda: (speed_after(0.5) or 0) > 0.05, 60)
-        print(f"\nFAULT planner kill -9: base speed 1 s after the kill {still:.3f} m/s; driving again "
-              f"{time.monotonic() - t0:.1f} s after the kill")
-        assert still is not None and still < 0.05
+        print(f"\nFAULT planner kill -9: base stopped {stop_at if stop_at is None else round(stop_at, 2)} s after the "
+              f"kill (sim watchdog 0.5 s); driving again {time.monotonic() - t0:.1f} s after the kill")
+        assert still is not None and still < 0.01, speeds[::5]
         assert again
 
 

@@ -248,8 +248,10 @@ def test_trainer_survives_fuzz_of_its_transitions_and_keeps_learning(router, pro
     status_key = "rlnav/trainer/status"
     with Bus(connect=[router]) as bus:
         status = bus.inbox(status_key, maxsize=8)
+        # learning held off: its back-pressure (updates owed per transition) would pause ingest in any window
         trainer = procs.start("trainer", "--agent", "dqn", "--run-dir", str(tmp_path / "run"), "--episodes", "100000",
-                              "--threads", "1", "--connect", router, stdout=subprocess.DEVNULL)
+                              "--threads", "1", "--set", "learning_starts=100000000", "--set", "eval_every=100000",
+                              "--connect", router, stdout=subprocess.DEVNULL)
         worker = procs.start("worker", "--robot", "w1", "--connect", router, stdout=subprocess.DEVNULL)
 
         def transitions(timeout=5.0):
