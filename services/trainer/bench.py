@@ -40,6 +40,10 @@ def add_arguments(p) -> None:
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--episodes", type=int, default=None, help="episode budget of each run (default 600 / 1200)")
     p.add_argument("--throughput-seconds", type=float, default=20.0)
+    p.add_argument("--sb3-steps", type=int, default=20_000,
+                   help="SB3's steps when the efficiency part did not run (else: our median run's)")
+    p.add_argument("--ours-model", default=None, help="our model to score beside SB3 when efficiency did not run")
+    p.add_argument("--ours-wall-s", type=float, default=0.0, help="its training wall-clock (s)")
     p.add_argument("--simreal", default=",".join(SIMREAL), help="randomisations to measure (simreal part)")
     p.add_argument("--baseline-model", default="models/dqn_default.rlnav",
                    help="the plain default model the randomised ones are compared with (simreal part)")
@@ -68,7 +72,8 @@ def efficiency(configs, agents, seeds, episodes, run_dir, say=print) -> dict:
                              "episodes": solved["episode"] if solved else budget,
                              "wall_s": solved["wall_s"] if solved else s["wall_s"],
                              "cpu_s": round(time.process_time() - t0, 1), "steps": s["transitions"],
-                             "best_success": s["best"].get("success"), "steps_per_s": s["steps_per_s"]})
+                             "best_success": s["best"].get("success"), "steps_per_s": s["steps_per_s"],
+                             "model": s["out"]})
                 say(f"[bench] {agent} {name} seed {seed}: " + _words(runs[-1]))
             med = {k: statistics.median(r[k] for r in runs) for k in ("episodes", "wall_s", "steps")}
             out[f"{agent}/{name}"] = {"budget": budget, "runs": runs, "median": med,
@@ -84,38 +89,47 @@ def _words(r) -> str:
 
 
 def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
-    """SB3 DQN (defaults) on the Gym env for ``steps`` environment steps, then 100 greedy runs."""
+    """SB3 DQN (its defaults) on the Gym env of the default configuration (same state, actions, reward)
+    for ``steps`` environment steps, then 100 greedy runs on the evaluation seeds, scored like ours under
+    the same ends (``ours``: {"model": path, "wall_s": training seconds})."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import DQN
 
     import services.sim.gym_env  # noqa: F401
-    from rlnav.agent.config import TrainConfig
+    from rlnav.agent.config import preset
+    from rlnav.agent.model import ModelFile
+    from services.trainer.learning import Evaluator
     torch.set_num_threads(1)
-    env = gym.make("rlnav/Navigation-v0", scenario="train_stage2")
+    cfg = preset("default")
+    kw = {"scenario": cfg.curriculum[-1], "actions": cfg.actions, "encoding": cfg.encoding.to_dict(),
+          "reward": cfg.reward.to_dict()}
+    env = gym.make("rlnav/Navigation-v0", **kw)
     t0 = time.perf_counter()
     model = DQN("MlpPolicy", env, seed=seed, verbose=0)
     model.learn(total_timesteps=int(steps))
     wall = time.perf_counter() - t0
-    ev_env = gym.make("rlnav/Navigation-v0", scenario="train_stage2").unwrapped
-    first = TrainConfig().eval_seed
+    ev_env = gym.make("rlnav/Navigation-v0", **kw).unwrapped
     reached = 0
     for i in range(100):
-        obs, _ = ev_env.reset(seed=first + i)
+        obs, _ = ev_env.reset(seed=cfg.eval_seed + i)
         while True:
             a, _ = model.predict(obs, deterministic=True)
             obs, r, term, trunc, info = ev_env.step(int(a))
             if term or trunc:
                 break
         reached += info["outcome"] == "reached"
-    res = {"steps": int(steps), "wall_s": round(wall, 1), "success": reached / 100}
+    res = {"steps": int(steps), "sb3_wall_s": round(wall, 1), "sb3_success": reached / 100,
+           "scored": "bare greedy policy, training ends, 100 runs of train_stage2 (seeds 1,000,000+)"}
     if ours:
-        res["ours_success"] = ours["success"]
-        res["ours_wall_s"] = ours["wall_s"]
-        res["success_ratio_ours_over_sb3"] = round(ours["success"] / max(res["success"], 1e-9), 2) if res["success"] else None
-        res["wall_ratio_sb3_over_ours"] = round(wall / max(ours["wall_s"], 1e-9), 2)
-    say(f"[bench] SB3 DQN defaults, {steps} steps: {res['success']:.0%} greedy success over 100 runs in {wall:.0f} s"
-        + (f"; ours {ours['success']:.0%} in {ours['wall_s']:.0f} s" if ours else ""))
+        ev = Evaluator(cfg)
+        mine = ev.evaluate(ModelFile.load(ours["model"]), cfg.curriculum[-1], 100, as_trained=True)["success"]
+        ev.close()
+        res.update(ours_success=mine, ours_wall_s=ours["wall_s"],
+                   success_ratio_ours_over_sb3=round(mine / res["sb3_success"], 2) if res["sb3_success"] else None,
+                   wall_ratio_sb3_over_ours=round(wall / max(ours["wall_s"], 1e-9), 2))
+    say(f"[bench] SB3 DQN defaults, {steps} steps: {res['sb3_success']:.0%} greedy success over 100 runs, "
+        f"{wall:.0f} s" + (f"; ours {res['ours_success']:.0%}, {ours['wall_s']:.0f} s" if ours else ""))
     env.close()
     return res
 
@@ -240,11 +254,12 @@ def run(args) -> int:
     if "sb3" in parts:
         ours = None
         eff = res.get("efficiency", {}).get("dqn/default")
-        steps = eff["median"]["steps"] if eff else 50_000
-        if eff:
-            runs = eff["runs"]
-            mid = sorted(runs, key=lambda r: r["steps"])[len(runs) // 2]
-            ours = {"success": mid["best_success"] or 0.0, "wall_s": mid["wall_s"]}
+        steps = args.sb3_steps
+        if eff:       # the median run of our default configuration: its steps, its model, its time
+            mid = sorted(eff["runs"], key=lambda r: r["steps"])[len(eff["runs"]) // 2]
+            steps, ours = mid["steps"], {"model": mid["model"], "wall_s": mid["wall_s"]}
+        elif args.ours_model:
+            ours = {"model": args.ours_model, "wall_s": args.ours_wall_s}
         res["sb3"] = sb3(steps, ours)
     if "simreal" in parts:
         import os

@@ -9,20 +9,19 @@ in separate processes with Zenoh between them. Nothing here does I/O except :cla
 - :class:`Learner`: validates and ingests transitions (wrong shapes or non-finite values are dropped and
   counted), n-step per actor, replay buffer, DQN or Q-learning updates, epsilon schedule, the model file,
   checkpoints.
-- :class:`Evaluator`: greedy runs of a model on fixed seeds of a scenario, through
-  :class:`~rlnav.agent.policy.LearnedPolicy` (the class the planner runs).
-- :class:`Curriculum`: the stages in order, advancing on a greedy success rate.
+- :class:`Evaluator`: greedy runs of a model on fixed seeds of a scenario, driven through the planner
+  core as a deployed robot is (or the bare policy under the training's ends, for the curriculum).
+- :class:`TrainingRun`: what follows each episode in both paths: the log, the curriculum's stage
+  checks, the periodic evaluation that keeps the best model, checkpoints and resuming.
 """
 
 from __future__ import annotations
 
 import collections
 import hashlib
-import io
 import json
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import msgpack
@@ -64,16 +63,13 @@ def epsilon_at(cfg: TrainConfig, episode: int) -> float:
 # ---------------------------------------------------------------- actor
 
 
-@dataclass
-class Episode:
-    """One finished episode: its transitions (arrays) and its record (the dashboard's fields)."""
-    obs: np.ndarray
-    action: np.ndarray
-    reward: np.ndarray
-    next_obs: np.ndarray
-    terminated: np.ndarray
-    ended: np.ndarray
-    record: dict
+def episode_record(env: NavCore, robot: str, epsilon: float) -> dict:
+    """The worker's part of an episode's record (the trainer adds run_id, episode, loss, stamp)."""
+    return {"robot": robot, "scenario": env.scenario.name, "seed": int(env.seed), "reward": float(env.ret),
+            "length": int(env.steps), "outcome": env.outcome, "reason": env.reason, "epsilon": float(epsilon),
+            "time_s": round(env.world.t, 4), "greedy": epsilon == 0.0,
+            "trajectory": [[round(v, 4) for v in p] for p in env.trajectory],
+            "rewards": [round(float(v), 5) for v in env.rewards]}
 
 
 class Actor:
@@ -118,30 +114,19 @@ class Actor:
             return self.qtable.act(obs)
         return int(self.rng.integers(self.env.n_actions))
 
-    def run(self, seed: int, epsilon: float, on_step=None) -> Episode:
+    def run(self, seed: int, epsilon: float, on_step=None) -> dict:
         """One episode; ``on_step(obs, a, r, next_obs, terminated, ended)`` after each step (the
-        in-process learner trains there)."""
+        in-process learner trains there, a worker batches). Returns the episode's record."""
         env = self.env
-        t0 = time.perf_counter()
         obs = env.reset(seed)
-        O, A, R, N, T, E = [], [], [], [], [], []
         while True:
             a = self.act(obs, epsilon)
-            nxt, r, term, trunc, info = env.step(a)
-            ended = term or trunc
-            O.append(obs), A.append(a), R.append(r), N.append(nxt), T.append(term), E.append(ended)
+            nxt, r, term, trunc, _ = env.step(a)
             if on_step is not None:
-                on_step(obs, a, r, nxt, term, ended)
+                on_step(obs, a, r, nxt, term, term or trunc)
             obs = nxt
-            if ended:
-                break
-        rec = {"robot": self.robot, "scenario": env.scenario.name, "seed": int(seed), "reward": float(env.ret),
-               "length": int(env.steps), "outcome": env.outcome, "reason": env.reason, "epsilon": float(epsilon),
-               "time_s": round(env.world.t, 4), "wall_s": time.perf_counter() - t0, "greedy": epsilon == 0.0,
-               "trajectory": [[round(v, 4) for v in p] for p in env.trajectory],
-               "rewards": [round(float(v), 5) for v in env.rewards]}
-        return Episode(np.asarray(O, np.float32), np.asarray(A, np.int64), np.asarray(R, np.float32),
-                       np.asarray(N, np.float32), np.asarray(T, bool), np.asarray(E, bool), rec)
+            if term or trunc:
+                return episode_record(env, self.robot, epsilon)
 
     def close(self) -> None:
         self.env.close()
@@ -467,11 +452,7 @@ class Evaluator:
             if env.outcome == "reached":
                 times.append(env.world.t)
             if on_episode is not None:
-                on_episode({"robot": "eval", "scenario": env.scenario.name, "seed": seed, "reward": float(env.ret),
-                            "length": env.steps, "outcome": env.outcome, "reason": env.reason, "epsilon": 0.0,
-                            "time_s": round(env.world.t, 4), "greedy": True,
-                            "trajectory": [[round(v, 4) for v in p] for p in env.trajectory],
-                            "rewards": [round(float(v), 5) for v in env.rewards]})
+                on_episode(episode_record(env, "eval", 0.0))
         return {"scenario": scenario, "runs": runs, "success": outcomes["reached"] / max(1, runs),
                 "mean_time_s": round(float(np.mean(times)), 2) if times else None, "outcomes": dict(outcomes),
                 "driver": driver}

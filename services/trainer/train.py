@@ -139,9 +139,8 @@ def train_in_process(cfg: TrainConfig, run_id: str, run_dir: str, out: str | Non
                     actor.set_numpy(L.numpy_params(), L.dqn.spec)
             else:
                 actor.qtable = L.qtable
-            ep = actor.run(run.seed_of(L.episodes), L.epsilon(), on_step)
-            steps += len(ep.action)
-            rec = run.episode_done(ep.record)
+            rec = run.episode_done(actor.run(run.seed_of(L.episodes), L.epsilon(), on_step))
+            steps += rec["length"]
             if bar is not None:
                 el = time.perf_counter() - t0
                 last = run.evals[-1] if run.evals else None

@@ -136,11 +136,10 @@ class WorkerNode:
                     stop.wait(0.01)   # the learner is behind: wait for it (the replay ratio holds)
                     self.poll()
 
-        ep = self.actor.run(seed, eps, on_step)
-        rec = {k: v for k, v in ep.record.items() if k != "wall_s"}
+        rec = self.actor.run(seed, eps, on_step)
         flush(rec)
         self.episodes += 1
-        self.steps += len(ep.action)
+        self.steps += rec["length"]
 
     def loop(self, stop, max_episodes: int | None = None) -> None:
         while not stop.is_set():
