@@ -128,9 +128,11 @@ def test_qlearning_model_round_trip_and_unknown_states():
     assert pol.act(state)[0] == 1
     state[1] = 0.6                     # bin 3 of 0.2 m
     assert pol.act(state)[0] == 0
-    state[1] = 1.0                     # never seen
+    state[1] = 1.0                     # never seen (bin 5): acts as in the nearest seen state, bin 3
     a, q, known = pol.act(state)
-    assert (a, q, known) == (0, None, False)
+    assert (a, known) == (0, False) and q.tolist() == [2.0, 0.0, 0.0]
+    state[1] = 0.2                     # bin 1: nearest is bin 0
+    assert pol.act(state)[0] == 1
 
 
 def test_inference_path_does_not_import_torch(tmp_path):

@@ -21,7 +21,8 @@ Interface (stable; the planner's ``dqn`` and ``qlearning`` plugins wrap it)::
   encoding (e.g. a 270-degree lidar under a 12-sector model), checked once per scan geometry.
   It does no safety checking: the planner's safety layer owns that.
 - ``policy.last`` after each ``command``: ``{"state": [...], "q": [...] | None, "action": int,
-  "known_state": bool}`` (``known_state`` is False when a Q-table has never seen the state).
+  "known_state": bool}`` (``known_state`` is False when a Q-table has never seen the state: it then acts
+  as in the nearest state it has seen, by L1 distance over the bin indices).
 - ``policy.agent`` ("dqn" | "qlearning"), ``policy.model`` (the :class:`~rlnav.agent.model.ModelFile`),
   ``policy.actions`` ((n, 2) scaled (v, w)), ``policy.describe()`` (a human summary of the model),
   ``policy.goal_index`` (the goal it is steering for; it advances within ``goal_tolerance`` of a goal,
@@ -103,11 +104,17 @@ class LearnedPolicy:
         if self._q is not None:
             q = self._q(state)
             return int(np.argmax(q)), q, True
-        i = self._table.get(self.encoder.key(state))
-        if i is None:
-            return 0, None, False
+        key = self.encoder.key(state)
+        i = self._table.get(key)
+        known = i is not None
+        if not known:
+            if not len(self.model.qkeys):
+                return 0, None, False
+            # a state the table never saw: act as in the nearest one it did (L1 over the bin indices)
+            d = np.abs(self.model.qkeys.astype(np.int32) - np.frombuffer(key, dtype=np.int16)).sum(axis=1)
+            i = int(np.argmin(d))
         q = self.model.qvalues[i]
-        return int(np.argmax(q)), q, True
+        return int(np.argmax(q)), q, known
 
     def update(self, source) -> None:
         """New weights (same agent, encoding, actions and network) from bytes, a path or a ModelFile."""
