@@ -513,6 +513,7 @@ class TrainingRun:
         self.evaluator = Evaluator(cfg)
         self.evals: list[dict] = []
         self.solved: dict | None = None     # the first full evaluation at or above target_success
+        self.eval_runs = 0                   # greedy evaluation runs so far (their own numbering)
         self.t0 = time.perf_counter()
         self.wall_before = 0.0               # wall seconds of the run before a resume
 
@@ -578,7 +579,11 @@ class TrainingRun:
         return ev
 
     def _eval_record(self, rec: dict) -> None:
-        rec = {"run_id": self.run_id, "episode": self.learner.episodes, **rec, "loss": None, "stamp": time.time()}
+        """A greedy evaluation run: its own numbering under ``<run_id>:eval`` (the training episode it
+        followed is ``after_episode``), so it never takes a training episode's (run_id, episode)."""
+        self.eval_runs += 1
+        rec = {"run_id": f"{self.run_id}:eval", "episode": self.eval_runs, **rec, "loss": None,
+               "stamp": time.time(), "after_episode": self.learner.episodes}
         self.files.log(rec)
         self.publish("episode", rec)
 
@@ -593,7 +598,8 @@ class TrainingRun:
 
     def checkpoint(self, with_buffer: bool = False) -> None:
         self.files.save_checkpoint(self.learner.checkpoint(
-            extra={"wall_s": self.wall(), "evals": self.evals[-50:], "solved": self.solved}, with_buffer=with_buffer))
+            extra={"wall_s": self.wall(), "evals": self.evals[-50:], "solved": self.solved, "eval_runs": self.eval_runs},
+            with_buffer=with_buffer))
 
     def resume(self) -> bool:
         data = self.files.load_checkpoint()
@@ -604,6 +610,7 @@ class TrainingRun:
         self.t0 = time.perf_counter()
         self.evals = list(extra.get("evals", []))
         self.solved = extra.get("solved")
+        self.eval_runs = int(extra.get("eval_runs", 0))
         self.run_id = self.learner.run_id
         return True
 
