@@ -37,9 +37,9 @@ class TrainConfig:
     actions: str = "paper"
     """action set: paper (3 actions, Sect. 3) | fine (3 speeds x 5 turn rates, Sect. 6 future work)"""
     encoding: EncodingConfig = field(default_factory=EncodingConfig)
-    """the state encoding (rlnav/agent/encoding.py); set fields as --encoding.goal_features true"""
+    """the state encoding (rlnav/agent/encoding.py); its fields as --set encoding.goal_features=true"""
     reward: RewardConfig = field(default_factory=RewardConfig)
-    """the reward's constants (rlnav/agent/reward.py); set fields as --reward.goal_reward 20"""
+    """the reward's constants (rlnav/agent/reward.py); its fields as --set reward.goal_reward=20"""
     profile: str = "burger_sim"
     """robot profile trained on (rlnav/profile.py)"""
     curriculum: tuple = ("train_stage1", "train_stage2")

@@ -211,7 +211,7 @@ class TrainerNode:
 def add_arguments(p) -> None:
     add_bus_args(p, robot=False)
     p.add_argument("--agent", choices=("dqn", "qlearning"), default="dqn")
-    p.add_argument("--config", default="default", help="named configuration: paper | default")
+    p.add_argument("--config", default="default", choices=("default", "paper"), help="named configuration")
     p.add_argument("--episodes", type=int, default=None, help="training episodes (default: the config's)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",

@@ -33,7 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
                    help="with --workers: use this Zenoh router instead of starting a private one")
     p.add_argument("--seed", type=int, default=None, help="seed (default: the config's, 0)")
-    p.add_argument("--config", default="default", help="named configuration: paper | default")
+    p.add_argument("--config", default="default", choices=("default", "paper"),
+                   help="named configuration (rlnav/agent/config.py; default: default)")
     p.add_argument("--run-dir", default=None, help="folder for the episode log and checkpoints (default runs/<run id>)")
     p.add_argument("--stop-at-target", action="store_true",
                    help="stop once the full greedy evaluation reaches target_success")
@@ -168,12 +169,14 @@ def train_in_process(cfg: TrainConfig, run_id: str, run_dir: str, out: str | Non
 
 def run(args) -> int:
     if args.help_config:
-        docs = field_docs()
-        for name, doc in docs.items():
-            print(f"{name:22s} {doc}")
-        for part, cls in (("encoding", EncodingConfig), ("reward", RewardConfig)):
-            for f in dataclasses.fields(cls):
-                print(f"{part + '.' + f.name:22s} (default {f.default!r})")
+        base = preset(args.config, args.agent)
+        for name, doc in field_docs().items():
+            value = getattr(base, name)
+            shown = "" if name in ("encoding", "reward") else f" [{args.config}: {value!r}]"
+            print(f"{name:22s} {doc}{shown}")
+        for part in ("encoding", "reward"):
+            for f in dataclasses.fields(getattr(base, part)):
+                print(f"{part + '.' + f.name:22s} [{args.config}: {getattr(getattr(base, part), f.name)!r}]")
         return 0
     try:
         cfg = build_config(args)
