@@ -220,7 +220,8 @@ def add_arguments(p) -> None:
     p.add_argument("--run-dir", "--checkpoint-dir", dest="run_dir", default="runs/trainer",
                    help="episode log, checkpoint and best model (resumed from)")
     p.add_argument("--init-model", default=None,
-                   help="start a fresh run from this model file's weights (same encoding, actions and network)")
+                   help="start a fresh run from this model file's weights (same encoding, actions and network), "
+                        "exploring at eps_end from the start")
     p.add_argument("--out", default=None, help="best model (default RUN_DIR/best.rlnav)")
     p.add_argument("--fresh", action="store_true", help="ignore a checkpoint in RUN_DIR")
     p.add_argument("--checkpoint-every", type=int, default=1000, help="updates between two checkpoints")
@@ -242,6 +243,8 @@ def run(args) -> int:
     set_torch_threads(args.threads)
     stop = stop_on_signals()
     files = RunFiles(args.run_dir, args.out)
+    if args.init_model:       # fine-tuning a trained model: explore as at the end of a run, not from scratch
+        cfg = cfg.replace(eps_start=cfg.eps_end)
     run = TrainingRun(cfg, new_run_id(cfg, args.config), files)
     try:
         if not args.fresh and run.resume():
