@@ -424,6 +424,9 @@ def test_trainer_killed_resumes_from_its_last_checkpoint(router, procs, tmp_path
         before = trainer_status(status)
         os.kill(t1.pid, signal.SIGKILL)
         t1.wait()
+        from services.trainer.learning import unpack_checkpoint
+        unpack_checkpoint(ckpt.read_bytes())     # whole after the kill: its digest matches
+        assert not [p.name for p in run_dir.iterdir() if p.name.endswith(".tmp")]
         procs.start("trainer", "--run-dir", str(run_dir), *TRAINER_QUICK, "--connect", router,
                     stdout=open(tmp_path / "t2.log", "w"))
         line = wait_for(lambda: next((ln for ln in (tmp_path / "t2.log").read_text().splitlines()
