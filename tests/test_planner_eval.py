@@ -143,3 +143,37 @@ def test_planner_service_lockstep_answers_each_new_scan_once(router, procs):
         got = [m.decode_twist(p) for _, p in cmds.drain()]
         assert len(got) == 20
         assert got[-1].v > 0.0
+
+
+def test_planner_service_loads_new_weights_and_refuses_the_wrong_ones(router, procs, tmp_path):
+    from tests.test_planner_core import _dqn_model_bytes
+    model = tmp_path / "d.rlnav"
+    model.write_bytes(_dqn_model_bytes("dqn"))
+    keys = RobotKeys("robot2")
+    with Bus(connect=[router]) as bus:
+        states = bus.inbox(keys.planner_state, maxsize=16)
+        cmds = bus.inbox(keys.cmd_vel, maxsize=16)
+        procs.start("planner", "--planner", "dqn", "--model", str(model), "--robot", "robot2", "--connect", router)
+        assert cmds.get(timeout=30) is not None
+        st = None
+        end = time.time() + 20
+        while time.time() < end and not (st and st["weights_loaded"] >= 1 and st["weights_refused"] >= 1):
+            bus.put("rlnav/trainer/weights", _dqn_model_bytes("dqn"))        # same network: loaded
+            bus.put("rlnav/trainer/weights", _dqn_model_bytes("qlearning"))  # another agent: refused
+            item = states.get(timeout=1.0)
+            if item:
+                st = m.unpack(item[1])
+        assert st["weights_loaded"] >= 1 and st["weights_refused"] >= 1, st
+        assert st["plugin"] == "dqn" and procs.procs[-1].poll() is None
+
+
+def test_planner_refuses_a_model_of_the_other_agent_at_start(tmp_path):
+    from tests.test_planner_core import _dqn_model_bytes
+    model = tmp_path / "q.rlnav"
+    model.write_bytes(_dqn_model_bytes("qlearning"))
+    p = subprocess.run([sys.executable, "-m", "rlnav.cli", "planner", "--planner", "dqn", "--model", str(model)],
+                       cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "qlearning" in p.stderr
+    p = subprocess.run([sys.executable, "-m", "rlnav.cli", "planner", "--planner", "mppi"],
+                       cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "dwa" in p.stderr and "teb" in p.stderr
