@@ -167,3 +167,38 @@ def test_workers_on_two_hosts_reach_the_trainer_through_their_routers(net, tmp_p
     assert any(r.startswith("wc") for r in two_by), "host C's workers never reached the trainer"
     assert any(r.startswith("wb") for r in two_by)
     assert two_steps > 1.2 * one_steps
+
+
+def test_a_worker_host_reaches_the_trainer_over_mutual_tls_between_routers(net, tmp_path):
+    """The shipped deploy/zenoh configs between hosts: A's router listens on TLS (mTLS, access control)
+    on its veth address; B's router dials it with a certificate of its own; B's worker stays on B's
+    loopback and its episodes reach the trainer on A."""
+    from test_reliability_security import DEPLOY, with_cert_dir
+    if shutil.which("openssl") is None:
+        pytest.skip("needs openssl")
+    a_ip = HOSTS["B"][0]
+    certs = tmp_path / "tls"
+    sh("sh", str(DEPLOY / "make-certs.sh"), str(certs), a_ip, "router", "routerb")
+    ra = tmp_path / "routerA.json5"
+    ra.write_text(with_cert_dir((DEPLOY / "router.json5").read_text(), certs))
+    rb = tmp_path / "routerB.json5"
+    rb.write_text(with_cert_dir((DEPLOY / "client.json5").read_text(), certs)
+                  .replace("/planner", "/routerb").replace("tls/localhost:7447", f"tls/{a_ip}:{PORT}"))
+    run_dir = tmp_path / "trainer"
+    net.start("A", tmp_path / "routerA.log", "router", "--listen", f"tls/{a_ip}:{PORT}",
+              "--listen", f"tcp/127.0.0.1:{PORT}", env={"RLNAV_ZENOH_CONFIG": str(ra)})
+    net.wait_port("A", "127.0.0.1", PORT)
+    net.start("A", tmp_path / "trainer.log", "trainer", "--agent", "dqn", "--run-dir", str(run_dir),
+              "--connect", f"tcp/127.0.0.1:{PORT}", "--threads", "1", "--episodes", "1000000",
+              "--set", "learning_starts=100000000", "--set", "eval_every=100000")
+    net.start("B", tmp_path / "routerB.log", "router", "--listen", f"tcp/127.0.0.1:{PORT}",
+              env={"RLNAV_ZENOH_CONFIG": str(rb)})
+    net.wait_port("B", "127.0.0.1", PORT)
+    net.start("B", tmp_path / "workerB.log", "worker", "--robot", "wb0", "--connect", f"tcp/127.0.0.1:{PORT}")
+    end = time.monotonic() + 90
+    while len(episodes(run_dir)) < 5 and time.monotonic() < end:
+        time.sleep(0.5)
+    eps, steps, by = rate(run_dir, 10.0)
+    print(f"\nSCALE-OUT over mTLS between routers: host B's worker -> trainer {eps:.1f} episodes/s, "
+          f"{steps:.0f} transitions/s {by}")
+    assert by.get("wb0", 0) > 0, (tmp_path / "routerB.log").read_text()[-2000:]

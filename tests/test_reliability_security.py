@@ -19,6 +19,11 @@ DEPLOY = REPO / "deploy" / "zenoh"
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
 
 
+def with_cert_dir(config_text: str, cert_dir) -> str:
+    """A shipped config with its relative certificate paths (``"tls/x.pem"``) made absolute."""
+    return re.sub(r'"tls/([\w-]+\.pem)"', lambda g: f'"{cert_dir}/{g[1]}"', config_text)
+
+
 @pytest.fixture
 def tls(tmp_path):
     """Certificates for the router and four identities, and a config file per identity."""
@@ -27,7 +32,7 @@ def tls(tmp_path):
     cfg = {}
     # the shipped files with their relative certificate paths made absolute for this test
     def absolute(text):
-        return re.sub(r'"tls/([\w-]+\.pem)"', lambda g: f'"{tmp_path}/tls/{g[1]}"', text)
+        return with_cert_dir(text, tmp_path / "tls")
 
     router = absolute((DEPLOY / "router.json5").read_text())
     (tmp_path / "router.json5").write_text(router)
