@@ -59,3 +59,13 @@ def test_teb_passes_a_box_on_the_path_by_another_topology():
     r = drive(core, World(parse_scenario(sc), PROFILES["burger_sim"]), seed=0)
     assert r["outcome"] == "reached" and r["min_clearance"] > 0.0
     assert max(abs(y) for _, y in r["xy"]) > 0.6                      # it went round the box
+
+
+@pytest.mark.parametrize("plugin", ["dwa", "teb"])
+def test_classical_plugin_passes_through_an_intermediate_goal(plugin):
+    # a corner: the carrot must not cut it, or the first goal is never reached
+    sc = {**FREE, "robot": {"start": [-1.5, 0.0, 0.0]}, "goals": [[1.5, 0.0], [1.5, 1.5]], "obstacles": [],
+          "time_limit": 20.0}
+    world = World(parse_scenario(sc), PROFILES["burger_sim"])
+    r = drive(PlannerCore(plugin, PROFILES["burger_sim"]), world, seed=0)
+    assert r["outcome"] == "reached" and world.goal_index == 2

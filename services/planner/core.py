@@ -99,12 +99,19 @@ def scan_points_world(scan: Scan, pose, max_range: float | None = None) -> np.nd
     return np.column_stack([x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]])
 
 
-def carrot(plan: np.ndarray, pose, lookahead: float) -> tuple[np.ndarray, float, float]:
+def carrot(plan: np.ndarray, pose, lookahead: float, goal=None) -> tuple[np.ndarray, float, float]:
     """The point ``lookahead`` metres along the plan past the robot's closest point (pure-pursuit
-    carrot); also the arc length of that closest point and the plan's length."""
+    carrot), never past ``goal`` (the next goal not yet reached, so an intermediate goal is not cut);
+    also the arc length of that closest point and the arc length where the carrot must stop."""
     from rlnav.geometry import point_at_arclength, path_length
     _, _, s, _ = closest_point_on_path(plan, pose[:2])
-    return point_at_arclength(plan, s + lookahead), s, path_length(plan)
+    end = path_length(plan) if goal is None else goal_arclength(plan, goal)
+    return point_at_arclength(plan, min(s + lookahead, end)), s, end
+
+
+def goal_arclength(plan: np.ndarray, goal) -> float:
+    """Arc length along the plan of the point closest to ``goal``."""
+    return closest_point_on_path(plan, goal)[2]
 
 
 # ---------------------------------------------------------------- shared parts
@@ -327,9 +334,12 @@ class PlannerCore:
             self.progress.reset()
             return self._stop("idle")
         x, y, yaw = map(float, pose)
+        index = self.goal_checker.index
         if self.goal_checker.update(x, y):
             self.progress.reset()
             return self._stop("arrived")
+        if self.goal_checker.index != index:      # an intermediate goal reached: steer for the next
+            self.plugin.set_plan(self.plan, self.goals[self.goal_checker.index:])
 
         status = "driving"
         if self.recovery.active:

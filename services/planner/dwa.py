@@ -91,8 +91,8 @@ class DWAPlanner(LocalPlanner):
             clear = np.full(V.shape, p["dist_cap"])
 
         look = prof.max_v * p["sim_time"] + p["lookahead"]
-        target, _, _ = carrot(self.plan, pose, look)
-        gx, gy = self.goals[-1] if self.goals else self.plan[-1]
+        gx, gy = self.goals[0] if self.goals else self.plan[-1]       # the next goal, not cut
+        target, _, _ = carrot(self.plan, pose, look, (gx, gy))
         if math.hypot(gx - x, gy - y) < look:
             target = np.array([gx, gy])
         # heading at the arc's end, or earlier where the arc would reach the target (near the goal)

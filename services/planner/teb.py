@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from rlnav.geometry import closest_point_on_path, path_length, point_at_arclength, resample_polyline, wrap_angle
-from services.planner.core import LocalPlanner, scan_points_world
+from services.planner.core import LocalPlanner, goal_arclength, scan_points_world
 
 
 class TEBPlanner(LocalPlanner):
@@ -239,8 +239,8 @@ class TEBPlanner(LocalPlanner):
     def _local_goal(self, pose, obst):
         """Carrot ``max_lookahead`` along the plan, moved on while it lies within clearance of a return."""
         _, _, s, _ = closest_point_on_path(self.plan, pose[:2])
-        total = path_length(self.plan)
-        g_end = np.asarray(self.goals[-1] if self.goals else self.plan[-1], dtype=float)
+        g_end = np.asarray(self.goals[0] if self.goals else self.plan[-1], dtype=float)   # the next goal
+        total = goal_arclength(self.plan, g_end) if self.goals else path_length(self.plan)
         sg = s + self.params["max_lookahead"]
         need = self.profile.radius + self.params["min_obstacle_dist"] + 0.05
         while sg < total:
