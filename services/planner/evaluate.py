@@ -204,7 +204,8 @@ def table_rows(results: list[dict]) -> list[list[str]]:
         mc = s["min_clearance_m"]
         rows.append([r["scenario"], r["planner"], f"{s['successes']}/{s['runs']}", _pm(s["time_s"]),
                      _pm(s["path_area_m2"]), _pm(s["path_length_m"]),
-                     f"{mc:.3f}" if mc is not None else "–", str(s["collisions"])])
+                     ("–" if mc is None else "none seen" if mc >= 1e8 else f"{mc:.3f}"),   # sim: 1e9 = no obstacle
+                     str(s["collisions"])])
     return rows
 
 
