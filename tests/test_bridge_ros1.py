@@ -237,7 +237,9 @@ def test_ros1_drive_scn1b_through_ros_topics(procs, router, roscore, ros_python,
 
     TEB, because DWA does not pass scn1b (the paper's Table 3, and ours: timeout). TEB needs 110-180 ms
     a step on this shared 2-core machine, more than the 0.1 s period, so robot and planner run in
-    lockstep: one period per command, each command answering the scan before it, whatever the load.
+    lockstep: one period per command, each command answering the scan before it, whatever the load
+    (the robot repeats a scan only after 2 s without a command, so a planner that answers repeats
+    cannot double a step unless the whole loop stalls that long).
     map -> odom is a translation: this TEB fails scn1b in a frame rotated by 0.2 rad even in one process
     (reported to the planner's owner); the bridge's rotation is checked in the mapping test."""
     out_file = tmp_path / "outcome.json"
@@ -245,20 +247,23 @@ def test_ros1_drive_scn1b_through_ros_topics(procs, router, roscore, ros_python,
     procs.start("bridge", "ros1", "--connect", router, "--profile", "burger_sim", "--cmd-timeout", "60",
                 env=roscore.env)
     robot = start_py(procs, ros_python, ["-m", "services.bridges.ros1.standin", "--scenario", "scn1b",
-                                         "--map-offset", "0.5", "-0.3", "0.0", "--lockstep",
+                                         "--map-offset", "0.5", "-0.3", "0.0", "--lockstep", "--idle-repeat", "2",
                                          "--outcome-file", str(out_file)],
                      roscore.env)
     procs.start("planner", "--planner", "teb", "--lockstep", "--profile", "burger_sim", "--connect", router)
     bus = Bus(connect=[router])
     states = collect(bus, "rlnav/robot0/planner/state")
     try:
-        text, _ = robot.communicate(timeout=150)
+        text, _ = robot.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        os.killpg(robot.pid, signal.SIGTERM)
+        text, _ = robot.communicate(timeout=10)
     finally:
         bus.close()
     statuses = msg.unpack(states[-1]) if states else {}
     statuses = {k: statuses.get(k) for k in ("status", "commands", "recoveries", "dropped")}
     res = json.loads(out_file.read_text())
-    assert res["outcome"] == "reached", (res["outcome"], statuses, text[-2000:])
+    assert res["outcome"] == "reached", (res, statuses, text[-2000:])
     assert res["record"]["min_clearance_m"] > 0.0 and res["time_s"] < 120.0
     print(f"scn1b over ROS 1: {res['outcome']} in {res['time_s']:.1f} s, path {res['path_length_m']:.2f} m, "
           f"min clearance {res['min_clearance_m']:.3f} m, statuses {statuses}")

@@ -117,12 +117,14 @@ def test_ros2_bridge_maps_both_ways(procs, router, layout_name, namespace):
         ranges = np.full(360, np.inf, dtype=np.float32)
         ranges[180] = 1.25
         ranges[10] = 0.0            # LDS-01's "no return"
-        ros.put("/tf", wire.TF, tf_msg(now, 1.0, 2.0, math.pi / 2))
-        time.sleep(0.3)
-        ros.put("/scan", wire.SCAN, scan_msg(now, ranges))
-        ros.put("/odom", wire.ODOM, odom_msg(now, 1.5, -0.5, 0.3, 0.2, -0.1))
-        ros.put("/plan", wire.PATH, path_msg(now, [(1.0, 2.0), (1.0, 3.0), (0.0, 3.0)]))   # in map
-        assert wait_for(lambda: out["scan"] and out["odom"] and out["plan"] and out["goal"])
+
+        def robot_publishes():   # as a robot does, at its rate, until the bridge has passed it on
+            ros.put("/tf", wire.TF, tf_msg(now, 1.0, 2.0, math.pi / 2))
+            ros.put("/scan", wire.SCAN, scan_msg(now, ranges))
+            ros.put("/odom", wire.ODOM, odom_msg(now, 1.5, -0.5, 0.3, 0.2, -0.1))
+            ros.put("/plan", wire.PATH, path_msg(now, [(1.0, 2.0), (1.0, 3.0), (0.0, 3.0)]))   # in map
+            return out["scan"] and out["odom"] and out["plan"] and out["goal"]
+        assert wait_for(robot_publishes, 10, step=0.1)
         s = msg.decode_scan(out["scan"][-1][0])
         assert len(s.ranges) == 360 and s.ranges[180] == pytest.approx(1.25) and math.isinf(s.ranges[10])
         assert s.angle_min == pytest.approx(-math.pi) and s.stamp == pytest.approx(now, abs=1e-6)
@@ -134,15 +136,16 @@ def test_ros2_bridge_maps_both_ways(procs, router, layout_name, namespace):
         np.testing.assert_allclose(p.points, [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]], atol=1e-9)
         g = msg.decode_goal(out["goal"][-1][0])     # no goal topic yet: the plan's end
         assert (g.x, g.y) == pytest.approx((1.0, 1.0), abs=1e-9)
-        ros.put("/goal_pose", wire.POSE, T[wire.POSE](header=header(now, "odom"), pose=pose(4.0, -1.0, 1.0)))
-        assert wait_for(lambda: msg.decode_goal(out["goal"][-1][0]).x == pytest.approx(4.0))
+        assert wait_for(lambda: ros.put("/goal_pose", wire.POSE, T[wire.POSE](
+            header=header(now, "odom"), pose=pose(4.0, -1.0, 1.0))) or
+            msg.decode_goal(out["goal"][-1][0]).x == pytest.approx(4.0), 10, step=0.1)
         assert msg.decode_goal(out["goal"][-1][0]).yaw == pytest.approx(1.0)
         assert wait_for(lambda: statuses), "no goal status on the ROS side"
         assert CODEC.deserialize(statuses[-1][0], wire.STRING).data == "active"
 
         # rlnav -> ROS: the planner's cmd_vel deserialises with rosbags to the same velocities.
-        bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(0.4, -0.7)))
-        assert wait_for(lambda: cmds)
+        assert wait_for(lambda: bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(0.4, -0.7))) or cmds,
+                        step=0.1)
         data, att, key = cmds[-1]
         assert data[:4] == wire.CDR_LE_HEADER
         tw = CODEC.deserialize(data, wire.TWIST)
@@ -154,25 +157,25 @@ def test_ros2_bridge_maps_both_ways(procs, router, layout_name, namespace):
         else:
             assert att is None and key == (f"{namespace}/cmd_vel" if namespace else "cmd_vel")
         # Beyond the profile's limits: clamped (burger_sim: 1.0 m/s); non-finite: zero.
-        bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(5.0, 0.0)))
-        assert wait_for(lambda: CODEC.deserialize(cmds[-1][0], wire.TWIST).linear.x == pytest.approx(1.0))
-        bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(float("nan"), 0.0)))
-        assert wait_for(lambda: CODEC.deserialize(cmds[-1][0], wire.TWIST).linear.x == 0.0)
+        assert wait_for(lambda: bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(5.0, 0.0))) or
+                        CODEC.deserialize(cmds[-1][0], wire.TWIST).linear.x == pytest.approx(1.0), step=0.1)
+        assert wait_for(lambda: bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(float("nan"), 0.0))) or
+                        CODEC.deserialize(cmds[-1][0], wire.TWIST).linear.x == 0.0, step=0.1)
         # The planner says it arrived: the goal's status turns to reached.
-        bus.put("rlnav/robot0/planner/state", msg.pack({"status": "arrived"}))
-        assert wait_for(lambda: CODEC.deserialize(statuses[-1][0], wire.STRING).data == "reached")
+        assert wait_for(lambda: bus.put("rlnav/robot0/planner/state", msg.pack({"status": "arrived"})) or
+                        CODEC.deserialize(statuses[-1][0], wire.STRING).data == "reached", step=0.1)
 
         # Bad input: each dropped and counted, none forwarded, the bridge still up.
         n_scan, n_odom = len(out["scan"]), len(out["odom"])
-        ros.put("/scan", wire.SCAN, scan_msg(now, np.full(360, np.nan)))          # NaN ranges
-        ros.put("/odom", wire.ODOM, odom_msg(now, 0, 0, 0, 0, 0, frame="base_link"))  # wrong frame
-        ros.put("/plan", wire.PATH, path_msg(now, []))                             # empty path
-        ros.put("/scan", wire.SCAN, raw=b"\x00\x01\x00\x00\xff\xff")               # truncated CDR
-        ros.put("/odom", wire.ODOM, raw=b"not cdr at all")
-        def dropped():
+        def robot_misbehaves():
+            ros.put("/scan", wire.SCAN, scan_msg(now, np.full(360, np.nan)))          # NaN ranges
+            ros.put("/odom", wire.ODOM, odom_msg(now, 0, 0, 0, 0, 0, frame="base_link"))  # wrong frame
+            ros.put("/plan", wire.PATH, path_msg(now, []))                             # empty path
+            ros.put("/scan", wire.SCAN, raw=b"\x00\x01\x00\x00\xff\xff")               # truncated CDR
+            ros.put("/odom", wire.ODOM, raw=b"not cdr at all")
             st = msg.unpack(out["bridge/status"][-1][0])["dropped"]
             return st.get("scan", 0) >= 2 and st.get("odom", 0) >= 2 and st.get("plan", 0) >= 1
-        assert wait_for(dropped, 5), msg.unpack(out["bridge/status"][-1][0])
+        assert wait_for(robot_misbehaves, 10, step=0.3), msg.unpack(out["bridge/status"][-1][0])
         assert len(out["scan"]) == n_scan and len(out["odom"]) == n_odom
         assert bridge.poll() is None
         if layout_name == "rmw_zenoh":
@@ -228,3 +231,32 @@ def test_wire_formats_match_rmw_zenoh_design():
         wire.Layout("dds", CODEC)
     with pytest.raises(wire.WireError):
         CODEC.deserialize(b"\x07\x07", wire.TWIST)
+
+
+def test_ros2_bridge_on_a_separate_ros_router(procs, router):
+    """--ros-connect: the ROS 2 side on its own router (the robot's rmw_zenohd), rlnav keys on ours."""
+    from conftest import free_port, wait_port
+    port = free_port()
+    ros_ep = f"tcp/127.0.0.1:{port}"
+    procs.start("router", "--listen", ros_ep)
+    wait_port(port)
+    procs.start("bridge", "ros2", "--connect", router, "--ros-connect", ros_ep, "--layout", "rmw_zenoh",
+                "--profile", "burger_sim")
+    bus, ros_bus = Bus(connect=[router]), Bus(connect=[ros_ep])
+    try:
+        layout = wire.Layout("rmw_zenoh", CODEC, zid="ffff")
+        ros = RosSide(ros_bus, layout)
+        scans, status = collect(bus, "rlnav/robot0/scan"), collect(bus, "rlnav/robot0/bridge/status")
+        cmds = collect(ros_bus, layout.subscribe_key(layout.endpoint("/cmd_vel", wire.TWIST, "MS")))
+        leaked = collect(bus, "0/**")
+        assert wait_for(lambda: status, 15)
+        ranges = np.full(360, 2.0, dtype=np.float32)
+        assert wait_for(lambda: (ros.put("/scan", wire.SCAN, scan_msg(time.time(), ranges)) or scans), 5)
+        assert msg.decode_scan(scans[-1][0]).ranges[0] == pytest.approx(2.0)
+        bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(0.1, 0.2)))
+        assert wait_for(lambda: cmds)
+        assert CODEC.deserialize(cmds[-1][0], wire.TWIST).angular.z == pytest.approx(0.2)
+        assert not leaked, "ROS 2 keys must stay on the ROS side's router"
+    finally:
+        bus.close()
+        ros_bus.close()

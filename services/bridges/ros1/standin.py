@@ -62,6 +62,8 @@ def main(argv=None) -> int:
     p.add_argument("--lockstep", action="store_true",
                    help="step the world once per /cmd_vel, answering with odom and scan stamped on the "
                         "simulated clock (as `rlnav sim --lockstep`), so a slow machine cannot change the run")
+    p.add_argument("--idle-repeat", type=float, default=LOCKSTEP_IDLE_S,
+                   help="lockstep: seconds without a command before odom and scan are sent again")
     p.add_argument("--no-plan", action="store_true", help="publish only the goal (no global plan)")
     p.add_argument("--outcome-file", default=None)
     args = p.parse_args(argv)
@@ -105,6 +107,10 @@ def main(argv=None) -> int:
         odom.pose.pose = Pose(Point(ox, oy, 0.0), quat(oyaw))
         odom.twist.twist = Twist(Vector3(world.v, 0.0, 0.0), Vector3(0.0, 0.0, world.w))
         pub_odom.publish(odom)
+        if args.lockstep:
+            # odom, then scan (the protocol's order): the bridge forwards them on two rospy threads,
+            # so give odom's a head start; a lockstep planner pairs each scan with its odom.
+            time.sleep(0.02)
         L = world.lidar
         pub_scan.publish(LaserScan(header=header(now, "base_scan"), angle_min=float(world.beam_angles[0]),
                                    angle_max=float(world.beam_angles[-1]), angle_increment=world.angle_increment,
@@ -124,7 +130,7 @@ def main(argv=None) -> int:
     t0 = rospy.Time.now().to_sec()
     while not stop.is_set() and not rospy.is_shutdown():
         if args.lockstep:
-            stepping = new_cmd.wait(LOCKSTEP_IDLE_S)   # else: repeat odom and scan, same stamp
+            stepping = new_cmd.wait(args.idle_repeat)   # else: repeat odom and scan, same stamp
             new_cmd.clear()
             # One formula for the stamp, so that a repeat carries exactly the same one.
             now = rospy.Time.from_sec(t0 + round(world.t + (args.period if stepping else 0.0), 6))
