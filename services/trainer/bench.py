@@ -71,11 +71,12 @@ def efficiency(configs, agents, seeds, episodes, run_dir, say=print) -> dict:
                 runs.append({"seed": seed, "reached": solved is not None,
                              "episodes": solved["episode"] if solved else budget,
                              "wall_s": solved["wall_s"] if solved else s["wall_s"],
-                             "cpu_s": round(time.process_time() - t0, 1), "steps": s["transitions"],
+                             "cpu_s": solved["cpu_s"] if solved else round(time.process_time() - t0, 1),
+                             "steps": s["transitions"],
                              "best_success": s["best"].get("success"), "steps_per_s": s["steps_per_s"],
                              "model": s["out"]})
                 say(f"[bench] {agent} {name} seed {seed}: " + _words(runs[-1]))
-            med = {k: statistics.median(r[k] for r in runs) for k in ("episodes", "wall_s", "steps")}
+            med = {k: statistics.median(r[k] for r in runs) for k in ("episodes", "wall_s", "cpu_s", "steps")}
             out[f"{agent}/{name}"] = {"budget": budget, "runs": runs, "median": med,
                                       "reached": sum(r["reached"] for r in runs)}
             say(f"[bench] {agent} {name}: median {med['episodes']:.0f} episodes, {med['wall_s']:.0f} s "

@@ -515,6 +515,7 @@ class TrainingRun:
         self.solved: dict | None = None     # the first full evaluation at or above target_success
         self.eval_runs = 0                   # greedy evaluation runs so far (their own numbering)
         self.t0 = time.perf_counter()
+        self.cpu0 = time.process_time()
         self.wall_before = 0.0               # wall seconds of the run before a resume
 
     @property
@@ -575,7 +576,8 @@ class TrainingRun:
             L.best = {"score": list(score), "episode": L.episodes, "success": ev["success"], "runs": ev["runs"]}
             self.publish("model", data)
         if self.solved is None and ev["runs"] >= c.eval_episodes and ev["success"] >= c.target_success:
-            self.solved = {"episode": L.episodes, "wall_s": round(self.wall(), 2), "success": ev["success"]}
+            self.solved = {"episode": L.episodes, "wall_s": round(self.wall(), 2), "success": ev["success"],
+                           "cpu_s": round(time.process_time() - self.cpu0, 1)}
         return ev
 
     def _eval_record(self, rec: dict) -> None:

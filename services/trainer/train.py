@@ -131,7 +131,7 @@ def train_in_process(cfg: TrainConfig, run_id: str, run_dir: str, out: str | Non
         L.ingest("local", o, a, r, n, term, ended)
         L.train()
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     try:
         while not run.done():
             actor.set_scenario(run.stage_name)
@@ -155,12 +155,13 @@ def train_in_process(cfg: TrainConfig, run_id: str, run_dir: str, out: str | Non
             bar.close()
         actor.close()
         run.close()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     summary = {"run_id": run_id, "config": cfg.to_dict(), "episodes": L.episodes, "updates": L.updates,
                "transitions": L.transitions, "steps_per_s": round(steps / wall, 1), "wall_s": round(wall, 1),
+               "cpu_s": round(cpu, 1),
                "solved": run.solved, "evals": run.evals, "best": L.best, "out": str(files.out)}
     say(f"[rlnav] {run_id}: {L.episodes} episodes, {steps} steps, {L.updates} updates in {wall:.0f} s "
-        f"({steps / wall:.0f} steps/s); best greedy success {L.best.get('success', 0):.0%} over "
+        f"({steps / wall:.0f} steps/s, {cpu:.0f} s CPU); best greedy success {L.best.get('success', 0):.0%} over "
         f"{L.best.get('runs', 0)} runs at episode {L.best.get('episode')}; "
         + (f"solved at episode {run.solved['episode']} ({run.solved['wall_s']:.0f} s)" if run.solved else "not solved")
         + f"; model -> {files.out}")
