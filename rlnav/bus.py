@@ -98,10 +98,26 @@ def make_config(connect=(), listen=(), mode: str = "client", config_file: str | 
     if listen or not path:
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("scouting/multicast/enabled", "false")
-    # Keep retrying a lost router forever: services reconnect by themselves when it comes back.
-
-
+    if mode == "client":
+        # Wait for a router that is not up yet (compose starts containers in any order) instead of
+        # failing at once; once connected, a client reconnects by itself when the router restarts.
+        conf.insert_json5("connect/timeout_ms", "-1")
     return conf
+
+
+def open_session(conf: zenoh.Config, endpoints) -> zenoh.Session:
+    """``zenoh.open``, saying so every 5 s while it waits for an unreachable router."""
+    done = threading.Event()
+
+    def nag():
+        while not done.wait(5.0):
+            print(f"[rlnav] still waiting for a Zenoh router at {', '.join(endpoints) or '(none)'}", flush=True)
+
+    threading.Thread(target=nag, daemon=True).start()
+    try:
+        return zenoh.open(conf)
+    finally:
+        done.set()
 
 
 def add_bus_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
@@ -171,7 +187,7 @@ class Bus:
     """One Zenoh session with publishers, inboxes and counters of dropped (malformed) messages."""
 
     def __init__(self, connect=(), listen=(), mode: str = "client", config_file: str | None = None):
-        self.session = zenoh.open(make_config(connect, listen, mode, config_file))
+        self.session = open_session(make_config(connect, listen, mode, config_file), connect)
         self._pubs: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._subs: list = []
         self._threads: list[threading.Thread] = []

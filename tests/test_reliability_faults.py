@@ -291,15 +291,13 @@ def test_dashboard_read_only_disk_clear_error_and_last_good_file_kept(router, pr
             assert c.execute("SELECT COUNT(*) FROM episodes WHERE run_id=?", (run,)).fetchone()[0] == 50
 
 
-@pytest.mark.xfail(strict=True, reason="found by this suite: on a read-only database the dashboard's start ends in a "
-                   "sqlite3.OperationalError traceback (services/dashboard/service.py catches OSError, not "
-                   "sqlite3.Error); remove this mark with the fix")
 def test_dashboard_start_on_a_read_only_database_says_so_without_a_traceback(router, procs, tmp_path):
     with tmpfs(tmp_path / "ro", "4m") as data:
         with contextlib.closing(sqlite3.connect(data / "dashboard.sqlite")) as c:
             c.execute("PRAGMA journal_mode=WAL")
             c.execute("CREATE TABLE keep (a)")
         (data / "dashboard.token").write_text("x" * 43)
+        (data / "dashboard.token").chmod(0o600)
         subprocess.run(["mount", "-o", "remount,ro", str(data)], check=True)
         p = procs.start("dashboard", "--port", str(free_port()), "--data-dir", str(data), "--connect", router)
         out = p.communicate(timeout=30)[0]

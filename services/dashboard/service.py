@@ -7,6 +7,7 @@ the bus and the database writer, in that order, so every queued record is writte
 
 from __future__ import annotations
 
+import sqlite3
 import sys
 import threading
 from pathlib import Path
@@ -76,7 +77,7 @@ def run(args) -> int:
     try:
         settings = settings_from_args(args)
         ctx, ingest, token, created = build(settings)
-    except (ValidationError, PermissionError, ValueError, OSError, RuntimeError) as e:
+    except (ValidationError, PermissionError, ValueError, OSError, RuntimeError, sqlite3.Error) as e:
         print(f"rlnav dashboard: {e}", file=sys.stderr)
         return 2
     if created:
