@@ -34,6 +34,7 @@ from services.trainer import wire
 from services.trainer.learning import RunFiles, TrainingRun
 
 TRANSITIONS_INBOX = 8192
+MAX_WORKERS = 128          # entries in the workers table (lost ones are forgotten first)
 
 
 class TrainerNode:
@@ -89,9 +90,15 @@ class TrainerNode:
 
     # ------------------------------------------------------------ inputs
 
-    def _seen(self, robot: str) -> dict:
+    def _seen(self, robot: str) -> dict | None:
+        """The worker's entry, made on its first message; None when the table is full of live workers."""
         w = self.workers.get(robot)
         if w is None:
+            if len(self.workers) >= MAX_WORKERS:
+                lost = [r for r, x in self.workers.items() if not x["alive"]]
+                if not lost:
+                    return None
+                del self.workers[min(lost, key=lambda r: self.workers[r]["seen"])]
             w = self.workers[robot] = {"transitions": 0, "episodes": 0, "alive": True, "seen": time.monotonic()}
             self.say(f"[rlnav] trainer: worker {robot} joined", flush=True)
         elif not w["alive"]:
@@ -110,6 +117,8 @@ class TrainerNode:
             key, payload = item
             try:
                 b = wire.decode_batch(payload)
+                if b["robot"] != key.rsplit("/", 1)[-1]:
+                    raise DecodeError(f"transitions of robot {b['robot']!r} on another robot's key")
             except DecodeError as e:
                 self.dropped_batches += 1
                 self.bus.count_drop(key, e)
@@ -118,6 +127,9 @@ class TrainerNode:
                 continue   # a worker still on a previous run: not counted, it rebuilds on our status
             robot = b["robot"]
             w = self._seen(robot)
+            if w is None:
+                self.dropped_batches += 1
+                continue
             for i in range(b["n"]):
                 if L.ingest(robot, b["obs"][i], int(b["action"][i]), float(b["reward"][i]), b["next_obs"][i],
                             bool(b["terminated"][i]), bool(b["ended"][i])):
@@ -126,13 +138,13 @@ class TrainerNode:
             if b["record"] is not None and self.state == "running" and not self.run.done():
                 w["episodes"] += 1
                 self.run.episode_done({**b["record"], "robot": robot})
-        for _, payload in self.heartbeats.drain():
+        for key, payload in self.heartbeats.drain():
             try:
                 hb = unpack(payload)
-                if hb.get("run_id") in (None, self.run.run_id) and isinstance(hb.get("robot"), str):
-                    self._seen(hb["robot"])
             except DecodeError:
-                pass
+                continue
+            if hb.get("run_id") in (None, self.run.run_id) and hb.get("robot") == key.rsplit("/", 1)[-1]:
+                self._seen(hb["robot"])
         return n
 
     def check_workers(self) -> None:
@@ -183,7 +195,8 @@ class TrainerNode:
             self.step()
         self.finish("stopped" if stop.is_set() else "finished")
         while stay and not stop.is_set():
-            self.ingest()            # drain, count nothing: the run is over
+            self.transitions.drain()      # the run is over: nothing more is learned or counted
+            self.heartbeats.drain()
             self.publish_status()
             if time.monotonic() - self._weights_at >= 10.0:
                 self.publish_weights()
