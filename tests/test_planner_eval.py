@@ -177,3 +177,20 @@ def test_planner_refuses_a_model_of_the_other_agent_at_start(tmp_path):
     p = subprocess.run([sys.executable, "-m", "rlnav.cli", "planner", "--planner", "mppi"],
                        cwd=REPO, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "dwa" in p.stderr and "teb" in p.stderr
+
+
+def test_rlnav_eval_through_a_given_router_publishes_its_results(router, tmp_path):
+    scn = tmp_path / "short.yaml"
+    scn.write_text(SHORT.replace("runs: 2", "runs: 1"))
+    with Bus(connect=[router]) as bus:
+        results = bus.inbox("rlnav/eval/results", maxsize=4, keep_latest=False)
+        p = subprocess.run([sys.executable, "-m", "rlnav.cli", "eval", "--scenario", str(scn), "--planner", "teb",
+                            "--runs", "1", "--connect", router, "--robot", "evalbot", "--json", str(tmp_path / "o.json")],
+                           cwd=REPO, capture_output=True, text=True, timeout=150)
+        assert p.returncode == 0, p.stdout + p.stderr
+        item = results.get(timeout=5)
+    assert item is not None
+    res = m.unpack(item[1])
+    assert res["eval_id"] and res["planner"] == "teb" and res["scenario"] == "short_test"
+    assert res["runs"][0]["outcome"] == "reached" and res["summary"]["successes"] == 1
+    assert json.loads((tmp_path / "o.json").read_text())["runs"][0]["seed"] == res["runs"][0]["seed"]

@@ -5,7 +5,7 @@ It starts a private Zenoh router on a free loopback port (unless ``--connect``),
 sim's episode ``outcome`` events: the sim is the referee. It writes the evaluation JSON of DESIGN.md
 atomically, prints a table in the form of the paper's Table 3 (successes out of N, time and area
 mean +- std over the reached runs, plus path length, minimum clearance and collisions) and publishes
-the JSON on ``rlnav/eval/results``.
+the JSON (as a msgpack map with an ``eval_id``) on ``rlnav/eval/results``.
 
 ``rlnav eval --paper`` runs the paper's six rows (1a, 1b, 1c, 2, 3, 4; Table 2) for all four planners
 and writes a Markdown table and one trajectory picture per row and planner (figs. 6-10 of the paper).
@@ -117,6 +117,13 @@ def summarise(runs: list[dict]) -> dict:
     }
 
 
+def eval_payload(result: dict) -> bytes:
+    """The evaluation JSON as a msgpack map (like every payload, docs/protocol.md), with an ``eval_id``
+    and a stamp for the dashboard."""
+    eval_id = f"{result['scenario']}-{result['planner']}-s{result['seed']}-{int(time.time() * 1000)}"
+    return msg.pack({**result, "eval_id": eval_id, "stamp": time.time()})
+
+
 def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | None = None, seed: int = 0,
              connect: list[str] | None = None, robot: str = "robot0", replan: bool = False,
              profile: str = "burger_sim", log_dir: Path | None = None, quiet: bool = False,
@@ -182,7 +189,7 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
                       "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in ("dqn", "qlearning") else None),
                       "seed": seed, "replan": replan, "profile": profile,
                       "runs": sorted(records, key=lambda r: r["run"]), "summary": summarise(records)}
-            bus.put(EVAL_RESULTS, json.dumps(result).encode())
+            bus.put(EVAL_RESULTS, eval_payload(result))
             return result
     finally:
         kids.stop()
