@@ -180,7 +180,9 @@ def test_ros1_bridge_maps_both_ways(procs, router, roscore, ros_python):
         for _ in range(10):
             bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(0.4, -0.7)))
             time.sleep(0.05)
-        bus.put("rlnav/robot0/planner/state", msg.pack({"status": "arrived"}))
+        for _ in range(10):     # the planner's state comes at 2 Hz; the first one "reached" counts
+            bus.put("rlnav/robot0/planner/state", msg.pack({"status": "arrived"}))
+            time.sleep(0.1)
         probe_out, _ = probe.communicate(timeout=30)
         line = [ln for ln in probe_out.splitlines() if ln.startswith("PROBE ")]
         assert line, probe_out
