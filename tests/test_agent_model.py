@@ -133,6 +133,8 @@ def test_qlearning_model_round_trip_and_unknown_states():
     assert (a, known) == (0, False) and q.tolist() == [2.0, 0.0, 0.0]
     state[1] = 0.2                     # bin 1: nearest is bin 0
     assert pol.act(state)[0] == 1
+    state[1], state[5] = 0.6, 1.0      # same angle and distance bins as the second state, a sector differs
+    assert pol.act(state)[:1] == (0,) and pol.act(state)[2] is False
 
 
 def test_inference_path_does_not_import_torch(tmp_path):

@@ -22,7 +22,8 @@ Interface (stable; the planner's ``dqn`` and ``qlearning`` plugins wrap it)::
   It does no safety checking: the planner's safety layer owns that.
 - ``policy.last`` after each ``command``: ``{"state": [...], "q": [...] | None, "action": int,
   "known_state": bool}`` (``known_state`` is False when a Q-table has never seen the state: it then acts
-  as in the nearest state it has seen, by L1 distance over the bin indices).
+  as in the nearest state it has seen, by L1 distance over the bin indices, preferring states of the
+  same angle and path-distance bins).
 - ``policy.agent`` ("dqn" | "qlearning"), ``policy.model`` (the :class:`~rlnav.agent.model.ModelFile`),
   ``policy.actions`` ((n, 2) scaled (v, w)), ``policy.describe()`` (a human summary of the model),
   ``policy.goal_index`` (the goal it is steering for; it advances within ``goal_tolerance`` of a goal,
@@ -80,6 +81,14 @@ class LearnedPolicy:
         else:
             self._q = None
             self._table = {bytes(k.tobytes()): i for i, k in enumerate(model.qkeys)}
+            # the nearest-state fallback searches the states of the same angle and path-distance bins first
+            self._groups: dict[bytes, np.ndarray] = {}
+            if len(model.qkeys):
+                head = np.ascontiguousarray(model.qkeys[:, :2])
+                order = np.lexsort((head[:, 1], head[:, 0]))
+                _, first = np.unique(head[order], axis=0, return_index=True)
+                for rows in np.split(order, first[1:]):
+                    self._groups[head[rows[0]].tobytes()] = rows
 
     # ------------------------------------------------------------ interface
 
@@ -110,9 +119,13 @@ class LearnedPolicy:
         if not known:
             if not len(self.model.qkeys):
                 return 0, None, False
-            # a state the table never saw: act as in the nearest one it did (L1 over the bin indices)
-            d = np.abs(self.model.qkeys.astype(np.int32) - np.frombuffer(key, dtype=np.int16)).sum(axis=1)
-            i = int(np.argmin(d))
+            # a state the table never saw: act as in the nearest one it did (L1 over the bin indices),
+            # among those with the same angle and path-distance bins when there are any
+            k = np.frombuffer(key, dtype=np.int16)
+            rows = self._groups.get(k[:2].tobytes())
+            keys = self.model.qkeys if rows is None else self.model.qkeys[rows]
+            j = int(np.argmin(np.abs(keys - k).sum(axis=1, dtype=np.int32)))
+            i = j if rows is None else int(rows[j])
         q = self.model.qvalues[i]
         return int(np.argmax(q)), q, known
 
