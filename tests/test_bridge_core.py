@@ -81,6 +81,7 @@ def test_core_plan_goal_status_and_commands():
     assert c.set_goal(pose_stamped(5.0, 0.0, "odom", yaw=0.5), now=2.0) == "active"
     assert c.plan_goal_in_odom()[1].yaw == pytest.approx(0.5)
     assert c.tracker.planner("driving", 3.0) is None
+    assert c.tracker.planner("arrived", 2.5) is None        # sent before the planner had this goal
     assert c.tracker.planner("arrived", 4.0) == "reached"
     c.set_goal(pose_stamped(6.0, 0.0, "odom"), now=5.0)
     assert c.tracker.planner("plugin_error", 6.0) == "failed"

@@ -180,7 +180,7 @@ def test_ros1_bridge_maps_both_ways(procs, router, roscore, ros_python):
         for _ in range(10):
             bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(0.4, -0.7)))
             time.sleep(0.05)
-        for _ in range(10):     # the planner's state comes at 2 Hz; the first one "reached" counts
+        for _ in range(25):     # the planner's state comes at 2 Hz; after the 1 s grace it counts
             bus.put("rlnav/robot0/planner/state", msg.pack({"status": "arrived"}))
             time.sleep(0.1)
         probe_out, _ = probe.communicate(timeout=30)

@@ -303,8 +303,10 @@ class GoalTracker:
 
     FAILED = ("failed", "plugin_error", "aborted")
 
-    def __init__(self, timeout_s: float = 300.0):
+    def __init__(self, timeout_s: float = 300.0, grace_s: float = 1.0):
         self.timeout_s = timeout_s
+        # The planner's state comes at 2 Hz: one sent before it had the new goal must not end it.
+        self.grace_s = grace_s
         self.state: str | None = None
         self.since = -math.inf
 
@@ -320,7 +322,7 @@ class GoalTracker:
         return self._set("active")
 
     def planner(self, status: str, now: float) -> str | None:
-        if self.state != "active":
+        if self.state != "active" or now - self.since < self.grace_s:
             return None
         if status in ("arrived", "reached"):
             return self._set("reached")
