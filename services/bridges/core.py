@@ -188,7 +188,7 @@ class Mapper:
         pts = np.array([(ps.pose.position.x, ps.pose.position.y) for ps in msg.poses], dtype=float)
         if not np.isfinite(pts).all():
             raise MappingError("path has non-finite points")
-        frame = msg.header.frame_id or (msg.poses[0].header.frame_id if msg.poses else "")
+        frame = msg.header.frame_id or msg.poses[0].header.frame_id   # some planners fill only the poses
         self.to_odom(frame, pts[:1])          # refuse now a frame we can never map
         return frame, pts, stamp_of(msg.header)
 
@@ -213,7 +213,6 @@ class BridgeCore:
         self.goal: tuple[str, float, float, float, float] | None = None
         self.last_plan_goal_pub = -math.inf
         self.last_cmd_at = -math.inf
-        self.stopped_at = -math.inf
         self.dropped: dict[str, int] = {}
         self.forwarded: dict[str, int] = {}
         self.tracker = GoalTracker()
