@@ -70,6 +70,7 @@ class TEBPlanner(LocalPlanner):
         "obstacle_points": 150,         # scan points kept (0.1 m voxel filter, nearest first)
         "feasibility_poses": 5,         # teb feasibility_check_no_poses
         "shadow_depth": 0.5,            # m: unseen space right behind a return counts as occupied
+        "persistent_classes": True,     # keep and warm-start one band per class across cycles (as teb)
     }
 
     def reset(self) -> None:
@@ -77,6 +78,7 @@ class TEBPlanner(LocalPlanner):
         self.prev_sig = None
         self.classes = 0
         self.kept = 0
+        self.bands: dict = {}
 
     def configure(self, profile, params=None):
         super().configure(profile, params)
@@ -275,8 +277,12 @@ class TEBPlanner(LocalPlanner):
             seeds, relevant = self._seeds(a, b, self._clusters(raw))
         else:
             seeds, relevant = [np.array([a, b])], []
-        if self.prev_band is not None:
-            prev = self.prev_band[:, :2]
+        # warm starts: the band of every class kept from the last cycle (teb keeps one per class), else
+        # only the chosen one
+        warm = list(self.bands.values()) if p["persistent_classes"] else \
+            ([self.prev_band] if self.prev_band is not None else [])
+        for prev_poses in reversed(warm):
+            prev = prev_poses[:, :2]
             k = int(np.argmin(np.linalg.norm(prev - a, axis=1)))
             seeds.insert(0, np.vstack([a, prev[k + 1:], b]))
         # one seed per homotopy class, the warm start first
@@ -287,11 +293,16 @@ class TEBPlanner(LocalPlanner):
         cands = list(by_class.items())[: p["max_classes"]]
         self.classes = len(cands)
         best = None
+        kept_bands = {}
         for sig, sd in cands:
             band = self._init_band(sd, yaw, goal[2])
             poses, dT, cost = self._optimise(band, start, goal, velocity[0], velocity[1], obst)
+            if p["persistent_classes"]:
+                sig = self._signature(resample_polyline(poses[:, :2], 0.1), a, u, nrm, relevant)
             if not self._feasible(poses, raw):
                 cost = math.inf
+            elif sig not in kept_bands or cost < kept_bands[sig][0]:
+                kept_bands[sig] = (cost, poses)
             if sig == self.prev_sig:
                 cost *= p["selection_hysteresis"]
                 if self.kept < p["switching_blocking"] and math.isfinite(cost):
@@ -299,6 +310,7 @@ class TEBPlanner(LocalPlanner):
             if best is None or cost < best[0]:
                 best = (cost, sig, poses, dT)
         cost, sig, poses, dT = best
+        self.bands = {k: v[1] for k, v in kept_bands.items()}
         if not math.isfinite(cost) and cost > 0:
             self.prev_band, self.prev_sig = None, None     # teb resets its planner when infeasible
             return 0.0, 0.0
