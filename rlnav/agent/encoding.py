@@ -190,7 +190,8 @@ class Encoder:
         return self.goals[min(self.goal_index, len(self.goals) - 1)]
 
     def _closest(self, x: float, y: float) -> tuple[float, float]:
-        """(distance to the path, arc length of the closest point)."""
+        """(distance to the path, arc length of the closest point): rlnav.geometry.closest_point_on_path
+        with the plan's segments computed once per plan, not per step (half the time on the hot path)."""
         if len(self.plan) == 1:
             return math.hypot(x - self.plan[0, 0], y - self.plan[0, 1]), 0.0
         ap = np.array([x, y]) - self._a
