@@ -313,7 +313,12 @@ def add_arguments(p) -> None:
     p.add_argument("--logs", default=None, help="folder for the child processes' logs")
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt   # so SIGTERM, like Ctrl-C, stops the children in the finally blocks
+
+
 def run(args) -> int:
+    signal.signal(signal.SIGTERM, _interrupt)
     logs = Path(args.logs) if args.logs else None
     if logs:
         logs.mkdir(parents=True, exist_ok=True)

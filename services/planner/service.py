@@ -53,6 +53,19 @@ def replan_around(plan_kind: str, pose, goal, points: np.ndarray, radius: float,
     return resample_polyline(pts, global_planner.SPACING)
 
 
+def _goals_of(v) -> list | None:
+    """The goals of an episode start event, if well formed."""
+    if not isinstance(v, list) or not v or len(v) > 1000:
+        return None
+    out = []
+    for g in v:
+        if not (isinstance(g, list) and len(g) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                                          and math.isfinite(c) for c in g)):
+            return None
+        out.append((float(g[0]), float(g[1])))
+    return out
+
+
 class PlannerNode:
     def __init__(self, bus: Bus, core: PlannerCore, robot: str, lockstep: bool, rate: float,
                  replan: bool = False, replan_period: float = 1.0):
@@ -103,7 +116,13 @@ class PlannerNode:
         for key, payload in b["episode"].drain():
             e = self._decode("episode", key, payload, msg.decode_episode)
             if e is not None and e.event == "start":
-                self.sim_plan = None           # the next plan is the new run's
+                # A new run: its goals restart the goal checker at once (the new run's plan may have
+                # come in before this event and been taken for the old one's republication), and the
+                # next plan is the new run's even if it is the same as the last.
+                goals = _goals_of(e.extra.get("goals"))
+                if self.sim_plan is not None:
+                    self._guarded(key, lambda g: self.core.set_plan(self.sim_plan, g), goals)
+                self.sim_plan, self.goal = None, None
         for key, payload in b["plan"].drain():
             p = self._decode("plan", key, payload, msg.decode_path)
             if p is not None:
