@@ -178,3 +178,12 @@ def test_learned_plugins_refuse_the_other_agents_model(tmp_path):
     c.load_model(_dqn_model_bytes("dqn"))
     with pytest.raises(ValueError, match="takes no model"):
         PlannerCore("dwa", P).load_model(b"x")
+
+
+def test_arrival_holds_only_while_the_robot_is_at_the_goal(reckless):
+    # a robot put back at the start (a new run whose plan is the same) must drive again, not stay "arrived"
+    c = PlannerCore(reckless, P, core_params={"smoother": False})
+    c.set_plan(PLAN)
+    assert c.compute(0.0, (6.0, 0.0, 0), (0, 0), scan_with())[2] == "arrived"
+    assert c.compute(0.1, (6.05, 0.0, 0), (0, 0), scan_with(stamp=0.1))[2] == "arrived"
+    assert c.compute(0.2, (0.0, 0.0, 0), (0, 0), scan_with(stamp=0.2))[2] == "driving"

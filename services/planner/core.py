@@ -148,11 +148,17 @@ class GoalChecker:
         self.goals, self.index = [tuple(g) for g in goals], 0
 
     def update(self, x: float, y: float) -> bool:
-        """Advance past reached goals; True once the last one is reached."""
+        """Advance past reached goals; True while the last one is reached and the robot is still there
+        (a robot moved away from it, e.g. reset for a new run, is heading for it again)."""
         while self.index < len(self.goals) and math.hypot(x - self.goals[self.index][0],
                                                           y - self.goals[self.index][1]) <= self.tol:
             self.index += 1
-        return bool(self.goals) and self.index >= len(self.goals)
+        if self.goals and self.index >= len(self.goals):
+            gx, gy = self.goals[-1]
+            if math.hypot(x - gx, y - gy) <= self.tol:
+                return True
+            self.index = len(self.goals) - 1
+        return False
 
 
 class ProgressChecker:

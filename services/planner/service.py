@@ -240,7 +240,7 @@ class PlannerNode:
             # time while the plan is on its way (the sim repeats its scan until we answer)
             if self.poll(item) and self.scan is not None and self.odom is not None and self.core.plan is not None:
                 st = self.scan.stamp
-                end = time.monotonic() + 0.05
+                end = time.monotonic() + 0.5
                 while self.odom.stamp < st and time.monotonic() < end:   # its odom is on the way
                     item = self.boxes["odom"].get(timeout=0.005)
                     if item is not None:
