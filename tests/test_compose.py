@@ -16,8 +16,8 @@ def test_compose_shape():
     s = COMPOSE["services"]
     assert s["router"]["command"][:3] == ["router", "--listen", "tcp/0.0.0.0:7447"]
     for name, svc in s.items():
-        assert svc["build"]["dockerfile"] == "docker/Dockerfile"
-        if name != "router":
+        assert svc["build"].get("dockerfile") == "docker/Dockerfile" or "FROM rlnav:latest" in svc["build"]["dockerfile_inline"]
+        if name not in ("router", "bridge-ros1"):
             assert svc["environment"]["RLNAV_CONNECT"] == "tcp/router:7447"
     assert (REPO / "docker" / "Dockerfile").read_text().count("torch==2.13.0") == 1
     assert "bridge" in s["bridge-ros2"]["profiles"]
