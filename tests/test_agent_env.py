@@ -67,7 +67,9 @@ def test_analytic_lidar_agrees_with_pybullet(scenario):
                 continue
             a, b = w.ranges(), core.lidar.ranges()
             both = np.isfinite(a) & np.isfinite(b)
-            same = (np.isinf(a) & np.isinf(b)) | (both & (np.abs(np.where(both, a - b, 0.0)) < 1e-3))
+            diff = np.full(a.shape, np.inf)
+            diff[both] = np.abs(a[both] - b[both])
+            same = (np.isinf(a) & np.isinf(b)) | (diff < 1e-3)
             beams += len(a)
             close += int(same.sum())
     assert beams > 50_000 and close / beams > 0.999    # the rest graze a box's corner
