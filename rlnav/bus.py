@@ -82,7 +82,8 @@ def robot_of(key: str) -> str | None:
 # ---------------------------------------------------------------- sessions
 
 
-def make_config(connect=(), listen=(), mode: str = "client", config_file: str | None = None) -> zenoh.Config:
+def make_config(connect=(), listen=(), mode: str = "client", config_file: str | None = None,
+                wait_s: float | None = None) -> zenoh.Config:
     """Services default to client mode: everything goes through the router they connect to, and a
     client reconnects by itself when the router restarts. Peer mode (with ``--listen``) is for direct
     peer-to-peer links, as in ``rlnav bench loop``.
@@ -100,8 +101,9 @@ def make_config(connect=(), listen=(), mode: str = "client", config_file: str | 
     conf.insert_json5("scouting/multicast/enabled", "false")
     if mode == "client":
         # Wait for a router that is not up yet (compose starts containers in any order) instead of
-        # failing at once; once connected, a client reconnects by itself when the router restarts.
-        conf.insert_json5("connect/timeout_ms", "-1")
+        # failing at once (``wait_s`` bounds the wait); once connected, a client reconnects by itself
+        # when the router restarts.
+        conf.insert_json5("connect/timeout_ms", "-1" if wait_s is None else str(int(wait_s * 1000)))
     return conf
 
 
@@ -186,8 +188,10 @@ class Inbox:
 class Bus:
     """One Zenoh session with publishers, inboxes and counters of dropped (malformed) messages."""
 
-    def __init__(self, connect=(), listen=(), mode: str = "client", config_file: str | None = None):
-        self.session = open_session(make_config(connect, listen, mode, config_file), connect)
+    def __init__(self, connect=(), listen=(), mode: str = "client", config_file: str | None = None,
+                 wait_s: float | None = None):
+        """``wait_s``: how long a client waits for its router (None: until it answers)."""
+        self.session = open_session(make_config(connect, listen, mode, config_file, wait_s), connect)
         self._pubs: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._subs: list = []
         self._threads: list[threading.Thread] = []

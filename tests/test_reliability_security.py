@@ -64,9 +64,9 @@ def test_shipped_configs_are_accepted_by_zenoh():
 
 def test_tls_router_refuses_plain_tcp_and_clients_without_a_certificate(tls, tls_router):
     with pytest.raises(zenoh.ZError):
-        Bus(connect=[f"tcp/127.0.0.1:{tls_router}"])
+        Bus(connect=[f"tcp/127.0.0.1:{tls_router}"], wait_s=2)
     with pytest.raises(zenoh.ZError):
-        Bus(connect=[f"tls/127.0.0.1:{tls_router}"], config_file=tls["nocert"])
+        Bus(connect=[f"tls/127.0.0.1:{tls_router}"], config_file=tls["nocert"], wait_s=2)
 
 
 def test_access_control_denies_puts_of_viewers_and_workers_on_cmd_vel(tls, tls_router):
