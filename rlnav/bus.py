@@ -20,6 +20,8 @@ from typing import Callable
 
 import zenoh
 
+from rlnav.runtime import stopping
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 PREFIX = "rlnav"
 
@@ -107,19 +109,22 @@ def make_config(connect=(), listen=(), mode: str = "client", config_file: str | 
     return conf
 
 
-def open_session(conf: zenoh.Config, endpoints) -> zenoh.Session:
-    """``zenoh.open``, saying so every 5 s while it waits for an unreachable router."""
-    done = threading.Event()
-
-    def nag():
-        while not done.wait(5.0):
-            print(f"[rlnav] still waiting for a Zenoh router at {', '.join(endpoints) or '(none)'}", flush=True)
-
-    threading.Thread(target=nag, daemon=True).start()
-    try:
-        return zenoh.open(conf)
-    finally:
-        done.set()
+def open_session(make_conf, endpoints, wait_s: float | None = None) -> zenoh.Session:
+    """Open a session from ``make_conf(wait_s)``. A client with no bound waits for its router in
+    2-second tries, saying so every few tries, and gives up when the process is asked to stop
+    (SIGINT/SIGTERM), so a service that waits still stops cleanly."""
+    if wait_s is not None:
+        return zenoh.open(make_conf(wait_s))
+    tries = 0
+    while True:
+        try:
+            return zenoh.open(make_conf(2.0))
+        except zenoh.ZError:
+            tries += 1
+            if stopping():
+                raise SystemExit("[rlnav] stopped while waiting for a Zenoh router") from None
+            if tries % 3 == 1:
+                print(f"[rlnav] waiting for a Zenoh router at {', '.join(endpoints) or '(none)'}", flush=True)
 
 
 def add_bus_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
@@ -191,7 +196,8 @@ class Bus:
     def __init__(self, connect=(), listen=(), mode: str = "client", config_file: str | None = None,
                  wait_s: float | None = None):
         """``wait_s``: how long a client waits for its router (None: until it answers)."""
-        self.session = open_session(make_config(connect, listen, mode, config_file, wait_s), connect)
+        conf = lambda w: make_config(connect, listen, mode, config_file, w)  # noqa: E731
+        self.session = open_session(conf, connect, wait_s if mode == "client" else 0)
         self._pubs: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._subs: list = []
         self._threads: list[threading.Thread] = []

@@ -9,11 +9,20 @@ import threading
 from pathlib import Path
 
 
+_STOP = threading.Event()
+
+
+def stopping() -> bool:
+    """Whether this process has been asked to stop (SIGINT or SIGTERM seen by stop_on_signals)."""
+    return _STOP.is_set()
+
+
 def stop_on_signals() -> threading.Event:
     """An event set by SIGINT or SIGTERM, so a service's loop can end cleanly."""
     stop = threading.Event()
 
     def handler(signum, frame):
+        _STOP.set()
         stop.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
