@@ -100,8 +100,10 @@ def test_page_shows_the_robot_moving_and_the_reward_curve_growing(procs, tmp_pat
             n_curve = page.evaluate("window.rlnav.curve.episode.length")
             assert page.evaluate("window.rlnav.curve.moving_average.filter(v => v !== null).length") == n_curve
             trail = page.evaluate("window.rlnav.robots.find(r => r.name === 'robot0').trail.length")
-            scan = page.evaluate("(window.rlnav.robots.find(r => r.name === 'robot0').scan || []).length")
-            assert trail > 5 and scan > 0
+            assert trail > 5
+            # lidar hits: an empty scan is right while nothing is within range, so wait for the box in view
+            page.wait_for_function("(window.rlnav.robots.find(r => r.name === 'robot0').scan || []).length > 0",
+                                   timeout=120000)
             # the canvases have been drawn on (not blank)
             for sel in ("#live-canvas", "#curve-canvas", "#episode-canvas"):
                 inked = page.evaluate(f"""(() => {{ const c = document.querySelector('{sel}');
