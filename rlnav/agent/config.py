@@ -159,11 +159,11 @@ def paper() -> TrainConfig:
 
 def default() -> TrainConfig:
     """Chosen from the measurements in docs/agents.md: Double DQN, 3-step returns, Huber loss, the goal's
-    distance and bearing in the state, unquantised values for the network, a progress reward with a
-    step cost, the stall end, and training on train_stage2 directly."""
+    distance and bearing in the state, unquantised values for the network, and training on train_stage2
+    directly; the paper's reward (the progress reward with a step cost and the stall end measured
+    slower: median 225 episodes to 90% over 3 seeds against 100)."""
     return TrainConfig(double=True, n_step=3, huber=True,
                        encoding=EncodingConfig(goal_features=True, quantise=False),
-                       reward=RewardConfig(progress_weight=1.0, step_cost=0.1, stall_time=10.0),
                        curriculum=("train_stage2",))
 
 
