@@ -167,21 +167,31 @@ def run_loop(args) -> int:
         # Real time: scans published faster than 10 Hz; an echo process answers each with a cmd_vel.
         echo = _spawn("services.sim.bench", "echo", rep)
         try:
-            lat = _latency(rep, args.scans, args.rate)
+            via_lat = _latency(rep, args.scans, args.rate)
         finally:
             _kill(echo)
     finally:
         _kill(router)
-    p50, p99 = np.percentile(lat, [50, 99]) * 1e3
-    print(f"bench loop: real-time scan -> cmd_vel latency over {len(lat)} scans at {args.rate:.0f} Hz, "
-          f"via router: p50 {p50:.3f} ms, p99 {p99:.3f} ms (target p99 < 2 ms)")
+    # The same peer to peer: the echo listens, this process connects to it.
+    port = _free_port()
+    pep = f"tcp/127.0.0.1:{port}"
+    echo = _spawn("services.sim.bench", "echo", pep, "peer")
+    try:
+        _wait_port(port)
+        p2p_lat = _latency(pep, args.scans, args.rate, mode="peer")
+    finally:
+        _kill(echo)
+    for name, lat in (("via router", via_lat), ("peer to peer", p2p_lat)):
+        p50, p99 = np.percentile(lat, [50, 99]) * 1e3
+        print(f"bench loop: real-time scan -> cmd_vel latency over {len(lat)} scans at {args.rate:.0f} Hz, "
+              f"{name}: p50 {p50:.3f} ms, p99 {p99:.3f} ms (target p99 < 2 ms)")
     return 0
 
 
-def _latency(ep: str, scans: int, rate: float) -> np.ndarray:
+def _latency(ep: str, scans: int, rate: float, mode: str = "client") -> np.ndarray:
     """Publish scans (real 360-beam payloads) at ``rate`` and time each echoed cmd_vel's arrival."""
     keys = RobotKeys("bench")
-    with Bus(connect=[ep]) as bus:
+    with Bus(connect=[ep], mode=mode) as bus:
         box = bus.inbox(keys.cmd_vel, maxsize=4096, keep_latest=False)
         ranges = np.full(360, 2.0, dtype=np.float32)
         out = []
@@ -204,10 +214,11 @@ def _latency(ep: str, scans: int, rate: float) -> np.ndarray:
         return np.array(out)
 
 
-def _echo(ep: str) -> None:
+def _echo(ep: str, mode: str = "client") -> None:
     """The client side of the latency benchmark: decode each scan, answer with a cmd_vel."""
     keys = RobotKeys("bench")
-    with Bus(connect=[ep]) as bus:
+    bus = Bus(listen=[ep], connect=[ep], mode="peer") if mode == "peer" else Bus(connect=[ep])
+    with bus:
         scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
         cmd = msg.encode_twist(msg.Twist(0.2, 0.0))
         while True:
@@ -221,4 +232,4 @@ add_arguments, run = add_sim_arguments, run_sim
 
 if __name__ == "__main__" and sys.argv[1:2] == ["echo"]:
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
-    _echo(sys.argv[2])
+    _echo(sys.argv[2], *sys.argv[3:4])
