@@ -505,7 +505,8 @@ def test_router_restart_under_training_every_service_reconnects(up_factory):
         back = wait_for(lambda: (lambda st: st if st.get("episodes", 0) > ep0 + 3 else None)(trainer_status(status, 1)),
                         60)
         t_back = time.monotonic() - t0
-        planner_back = wait_for(lambda: len(cmds.drain()) > 5, 20)
+        got = []  # commands since the restart, accumulated over the polls (each poll sees ~2 at 10 Hz)
+        planner_back = wait_for(lambda: len(got.extend(cmds.drain()) or got) > 5, 20)
         after = {k: v for k, v in up.children().items() if k != "router"}
         print(f"\nFAULT router kill -9 under training: trainer at {ep0} episodes before, "
               f"{back['episodes'] if back else None} {t_back:.1f} s after the kill; planner commands again: "
