@@ -8,10 +8,7 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
-
-import pytest
 
 from rlnav.bus import Bus, TrainerKeys
 from rlnav.messages import unpack

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import statistics
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -188,24 +187,26 @@ def throughput(seconds: float, say=print) -> dict:
     from rlnav.agent.config import preset
     from rlnav.bus import Bus
     from services.trainer.learning import Learner, RunFiles, TrainingRun
-    from services.trainer.service import TrainerNode, _free_port, _wait_port
     import tempfile
 
+    from rlnav.procs import free_port, rlnav_argv, wait_port
+    from services.trainer.service import TrainerNode
+
     out = {}
-    cmd = [sys.executable, "-m", "rlnav.cli"]
     for k in (1, 2):
-        port = _free_port()
+        port = free_port()
         ep = f"tcp/127.0.0.1:{port}"
-        procs = [subprocess.Popen([*cmd, "router", "--listen", ep], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+        procs = [subprocess.Popen(rlnav_argv("router", "--listen", ep), stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)]
         try:
-            _wait_port(port)
+            wait_port(port)
             cfg = preset("default").replace(learning_starts=10**9, episodes=10**9, eval_every=10**9,
                                             stage_check_every=10**9, curriculum=("train_stage2",))
             with tempfile.TemporaryDirectory() as d, Bus(connect=[ep]) as bus:
                 node = TrainerNode(bus, TrainingRun(cfg, "bench-throughput", RunFiles(d), say=lambda *a, **k: None),
                                    say=lambda *a, **k: None)
                 for i in range(k):
-                    procs.append(subprocess.Popen([*cmd, "worker", "--robot", f"bench{i}", "--connect", ep],
+                    procs.append(subprocess.Popen(rlnav_argv("worker", "--robot", f"bench{i}", "--connect", ep),
                                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
                 end = time.monotonic() + 60
                 while node.run.learner.transitions == 0 and time.monotonic() < end:
@@ -229,13 +230,13 @@ def throughput(seconds: float, say=print) -> dict:
     from rlnav.runtime import set_torch_threads
     set_torch_threads(1)
     for bs in sorted({64, preset("default").batch_size}):
-        L = Learner(preset("default").replace(batch_size=bs, learning_starts=0))
+        L = Learner(preset("default").replace(batch_size=bs, learning_starts=1000, train_freq=1))
         rng = np.random.default_rng(0)
-        for i in range(5000):
-            L.buffer.add(rng.random(L.obs_dim).astype(np.float32), int(rng.integers(L.n_actions)), 0.0,
-                         rng.random(L.obs_dim).astype(np.float32), False, 0.99)
-        L.transitions = 10**9
-        L._started_at = 0
+        for i in range(6000):         # 1,500 to pass learning_starts, then 4,500 owed updates
+            L.ingest("bench", rng.random(L.obs_dim).astype(np.float32), int(rng.integers(L.n_actions)), 0.0,
+                     rng.random(L.obs_dim).astype(np.float32), False, False)
+            if i == 1500:
+                L.owed()          # updates are owed from here
         L.train(200)
         t0 = time.perf_counter()
         L.train(1000)

@@ -20,7 +20,6 @@ endpoints are configuration (``--connect``).
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -28,7 +27,8 @@ import time
 from rlnav.agent.config import TrainConfig
 from rlnav.agent.model import ModelError, ModelFile
 from rlnav.bus import Bus, TrainerKeys, add_bus_args
-from rlnav.messages import DecodeError, pack, unpack
+from rlnav.messages import DecodeError, unpack
+from rlnav.procs import free_port, rlnav_argv, wait_port
 from rlnav.runtime import set_torch_threads, stop_on_signals
 from services.trainer import wire
 from services.trainer.learning import RunFiles, TrainingRun
@@ -288,41 +288,24 @@ def run(args) -> int:
 # ---------------------------------------------------------------- rlnav train --workers K
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout: float = 15.0) -> None:
-    end = time.time() + timeout
-    while time.time() < end:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"the private router did not listen on port {port}")
-
-
 def train_with_workers(cfg: TrainConfig, run_id: str, run_dir: str, out: str | None, workers: int,
                        connect: list[str] | None, progress: bool = True, say=print) -> dict:
     """The learner here, K ``rlnav worker`` processes, and a private router unless ``connect`` is given."""
     set_torch_threads(1)
     procs: list[subprocess.Popen] = []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "rlnav.cli"]
     try:
         if connect:
             endpoints = list(connect)
         else:
-            port = _free_port()
+            port = free_port()
             endpoints = [f"tcp/127.0.0.1:{port}"]
-            procs.append(subprocess.Popen([*cmd, "router", "--listen", endpoints[0]], env=env,
+            procs.append(subprocess.Popen(rlnav_argv("router", "--listen", endpoints[0]), env=env,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-            _wait_port(port)
+            wait_port(port)
         for k in range(workers):
-            procs.append(subprocess.Popen([*cmd, "worker", "--robot", f"worker{k}", "--exit-when-done",
-                                           *sum((["--connect", e] for e in endpoints), [])], env=env,
+            procs.append(subprocess.Popen(rlnav_argv("worker", "--robot", f"worker{k}", "--exit-when-done",
+                                                     *sum((["--connect", e] for e in endpoints), [])), env=env,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         stop = stop_on_signals()
         files = RunFiles(run_dir, out)
