@@ -20,7 +20,7 @@ import inspect
 import textwrap
 from dataclasses import dataclass, field
 
-from rlnav.agent.encoding import EncodingConfig
+from rlnav.agent.encoding import EncodingConfig, checked_fields
 from rlnav.agent.reward import RewardConfig
 
 
@@ -134,11 +134,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"training config: unknown field(s) {sorted(unknown)}")
-        d = dict(d)
+        d = checked_fields(cls, d, "training config")
         if isinstance(d.get("encoding"), dict):
             d["encoding"] = EncodingConfig.from_dict(d["encoding"])
         if isinstance(d.get("reward"), dict):

@@ -48,6 +48,15 @@ TABLE1 = ((0.0, 0.2, 0.05), (0.2, 1.0, 0.1), (1.0, 5.0, 0.5), (5.0, 15.0, 1.0), 
 _EPS = 1e-9          # float guard on bin edges: 0.3 / 0.1 is 2.9999999999999996 in binary
 
 
+def checked_fields(cls, d: dict, what: str) -> dict:
+    """A copy of ``d`` for ``cls(**d)``, refusing fields the dataclass does not have (a config from a
+    model file or the bus is untrusted)."""
+    unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+    if unknown:
+        raise ValueError(f"{what}: unknown field(s) {sorted(unknown)}")
+    return dict(d)
+
+
 @dataclass(frozen=True)
 class EncodingConfig:
     """How a (pose, scan, path) becomes the agent's state; stored in every model file."""
@@ -84,11 +93,7 @@ class EncodingConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "EncodingConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"encoding: unknown field(s) {sorted(unknown)}")
-        d = dict(d)
+        d = checked_fields(cls, d, "encoding")
         if "bands" in d:
             d["bands"] = tuple((float(lo), math.inf if hi is None else float(hi), float(res))
                                for lo, hi, res in d["bands"])

@@ -38,7 +38,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from rlnav.agent.encoding import Features
+from rlnav.agent.encoding import Features, checked_fields
 
 REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = "reached", "collision", "out_of_bounds", "timeout"
 OUTCOME_OF = {"too_close": COLLISION, "off_path": OUT_OF_BOUNDS, "off_heading": OUT_OF_BOUNDS, "stalled": TIMEOUT,
@@ -65,11 +65,7 @@ class RewardConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "RewardConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"reward: unknown field(s) {sorted(unknown)}")
-        return cls(**d)
+        return cls(**checked_fields(cls, d, "reward"))
 
 
 def agent_end(f: Features, cfg: RewardConfig) -> str | None:
