@@ -41,7 +41,7 @@ class RosCore:
     def start(self):
         self.proc = subprocess.Popen(["roscore", "-p", str(self.port)], env={**os.environ, **self.env},
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        wait_port(self.port, 30)
+        wait_port(self.port, timeout=30)
         time.sleep(0.5)  # rosout and /run_id come just after the port opens
 
     def stop(self):

@@ -13,7 +13,6 @@ import cProfile
 import os
 import pstats
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -22,6 +21,7 @@ import numpy as np
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
+from rlnav.procs import free_port, wait_port
 
 
 def add_sim_arguments(p) -> None:
@@ -86,22 +86,6 @@ def add_loop_arguments(p) -> None:
     p.add_argument("--rate", type=float, default=100.0, help="scan rate (Hz) for the latency measurement")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port, timeout=15.0):
-    end = time.time() + timeout
-    while time.time() < end:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"port {port}")
-
-
 def _spawn(*args) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", *args], start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -140,23 +124,23 @@ def _lockstep_client(bus: Bus, steps: int) -> float:
 
 def run_loop(args) -> int:
     # Peer to peer: the sim listens, this client connects to it directly (no router).
-    port = _free_port()
+    port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     sim = _spawn("rlnav.cli", "sim", "--scenario", "scn1c", "--lockstep", "--robot", "bench",
                  "--mode", "peer", "--listen", ep, "--connect", ep)
     try:
-        _wait_port(port)
+        wait_port(port)
         with Bus(connect=[ep], mode="peer") as bus:
             p2p = _lockstep_client(bus, args.steps)
     finally:
         _kill(sim)
     print(f"bench loop: lockstep peer to peer   {p2p:,.0f} steps/s (target >= 800)")
     # Through a router.
-    rport = _free_port()
+    rport = free_port()
     rep = f"tcp/127.0.0.1:{rport}"
     router = _spawn("rlnav.cli", "router", "--listen", rep)
     try:
-        _wait_port(rport)
+        wait_port(rport)
         sim = _spawn("rlnav.cli", "sim", "--scenario", "scn1c", "--lockstep", "--robot", "bench", "--connect", rep)
         try:
             with Bus(connect=[rep]) as bus:
@@ -173,11 +157,11 @@ def run_loop(args) -> int:
     finally:
         _kill(router)
     # The same peer to peer: the echo listens, this process connects to it.
-    port = _free_port()
+    port = free_port()
     pep = f"tcp/127.0.0.1:{port}"
     echo = _spawn("services.sim.bench", "echo", pep, "peer")
     try:
-        _wait_port(port)
+        wait_port(port)
         p2p_lat = _latency(pep, args.scans, args.rate, mode="peer")
     finally:
         _kill(echo)
