@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import threading
+import time
 from typing import Callable
 
+from rlnav import messages as msg
 from rlnav.bus import Bus
 
 
@@ -20,3 +22,30 @@ def open_bus(make: Callable[[], Bus], stop: threading.Event, what: str, log=prin
             stop.wait(delay)
             delay = min(delay * 2, 5.0)
     return None
+
+
+class ToRlnav:
+    """The ROS -> rlnav half both bridges share: mapped messages onto the robot's rlnav keys.
+    The bridge provides ``bus``, ``keys``, ``core`` (a core.BridgeCore) and ``publish_status``."""
+
+    def on_scan(self, m) -> None:
+        self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))
+
+    def on_odom(self, m) -> None:
+        self.bus.put(self.keys.odom, msg.encode_odom(self.core.mapper.odom(m)))
+
+    def on_plan(self, m) -> None:
+        self.publish_status(self.core.set_plan(m, time.monotonic()))
+        self.publish_plan_goal()
+
+    def on_goal(self, m) -> None:
+        self.publish_status(self.core.set_goal(m, time.monotonic()))
+        self.publish_plan_goal()
+
+    def publish_plan_goal(self) -> None:
+        path, goal = self.core.plan_goal_in_odom()
+        self.core.last_plan_goal_pub = time.monotonic()
+        if path is not None:
+            self.bus.put(self.keys.plan, msg.encode_path(path))
+        if goal is not None:
+            self.bus.put(self.keys.goal, msg.encode_goal(goal))

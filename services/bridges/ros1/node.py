@@ -30,7 +30,7 @@ from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
-from services.bridges.session import open_bus
+from services.bridges.session import ToRlnav, open_bus
 from services.bridges.ros1.launcher import ARGS_ENV
 
 PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
@@ -63,7 +63,7 @@ class MasterWatch:
         return now != self.identity
 
 
-class Ros1Bridge:
+class Ros1Bridge(ToRlnav):
     def __init__(self, args, bus: Bus):
         self.args, self.bus, self.keys = args, bus, RobotKeys(args.robot)
         self.core = core.BridgeCore(core.config_from_args(args))
@@ -94,29 +94,7 @@ class Ros1Bridge:
                         rospy.logwarn(f"rlnav bridge: dropped {topic} message #{n}: {e}")
         return cb
 
-    # ------------------------------------------------------------ ROS -> rlnav
-
-    def on_scan(self, m) -> None:
-        self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))
-
-    def on_odom(self, m) -> None:
-        self.bus.put(self.keys.odom, msg.encode_odom(self.core.mapper.odom(m)))
-
-    def on_plan(self, m) -> None:
-        self.publish_status(self.core.set_plan(m, time.monotonic()))
-        self.publish_plan_goal()
-
-    def on_goal(self, m) -> None:
-        self.publish_status(self.core.set_goal(m, time.monotonic()))
-        self.publish_plan_goal()
-
-    def publish_plan_goal(self) -> None:
-        path, goal = self.core.plan_goal_in_odom()
-        self.core.last_plan_goal_pub = time.monotonic()
-        if path is not None:
-            self.bus.put(self.keys.plan, msg.encode_path(path))
-        if goal is not None:
-            self.bus.put(self.keys.goal, msg.encode_goal(goal))
+    # ROS -> rlnav: on_scan, on_odom, on_plan, on_goal, publish_plan_goal (session.ToRlnav)
 
     # ------------------------------------------------------------ rlnav -> ROS
 

@@ -19,13 +19,13 @@ from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
-from services.bridges.session import open_bus
+from services.bridges.session import ToRlnav, open_bus
 from services.bridges.ros2 import wire
 
 PERIOD_S = 0.1
 
 
-class Ros2Bridge:
+class Ros2Bridge(ToRlnav):
     """Both sides on Zenoh: ``bus`` carries the rlnav keys, ``ros`` the ROS 2 ones (often the same)."""
 
     def __init__(self, args, bus: Bus, ros: Bus):
@@ -83,29 +83,7 @@ class Ros2Bridge:
                         print(f"[rlnav] bridge ros2: dropped {topic} message #{n}: {e}", flush=True)
         return handle
 
-    # ------------------------------------------------------------ ROS -> rlnav
-
-    def on_scan(self, m) -> None:
-        self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))
-
-    def on_odom(self, m) -> None:
-        self.bus.put(self.keys.odom, msg.encode_odom(self.core.mapper.odom(m)))
-
-    def on_plan(self, m) -> None:
-        self.publish_status(self.core.set_plan(m, time.monotonic()))
-        self.publish_plan_goal()
-
-    def on_goal(self, m) -> None:
-        self.publish_status(self.core.set_goal(m, time.monotonic()))
-        self.publish_plan_goal()
-
-    def publish_plan_goal(self) -> None:
-        path, goal = self.core.plan_goal_in_odom()
-        self.core.last_plan_goal_pub = time.monotonic()
-        if path is not None:
-            self.bus.put(self.keys.plan, msg.encode_path(path))
-        if goal is not None:
-            self.bus.put(self.keys.goal, msg.encode_goal(goal))
+    # ROS -> rlnav: on_scan, on_odom, on_plan, on_goal, publish_plan_goal (session.ToRlnav)
 
     # ------------------------------------------------------------ rlnav -> ROS
 
