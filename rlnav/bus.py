@@ -20,6 +20,7 @@ from typing import Callable
 
 import zenoh
 
+from rlnav import messages as msg
 from rlnav.runtime import stopping
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -148,18 +149,33 @@ def connect_endpoints(args_connect) -> list[str]:
     return [e.strip() for e in env.split(",") if e.strip()] if env else [DEFAULT_ENDPOINT]
 
 
+def max_payload_bytes(key: str) -> int:
+    """The largest payload a subscriber of ``key`` copies out of Zenoh: what its decoder accepts."""
+    return msg.MAX_MODEL_BYTES if key == TrainerKeys.weights else msg.MAX_PAYLOAD_BYTES
+
+
 class Inbox:
     """A bounded queue of raw payloads filled by a Zenoh callback that never blocks.
 
     ``keep_latest`` drops the oldest sample when full (state topics); otherwise the newest is dropped
-    and counted (queues whose consumer must see the backlog, like transitions)."""
+    and counted (queues whose consumer must see the backlog, like transitions). A payload above
+    ``max_bytes`` is refused before it is copied (a flood of huge garbage costs no copy and no decode)
+    and reported to ``on_refused(key, size)``."""
 
-    def __init__(self, maxsize: int = 64, keep_latest: bool = True):
+    def __init__(self, maxsize: int = 64, keep_latest: bool = True, max_bytes: int = msg.MAX_PAYLOAD_BYTES,
+                 on_refused: Callable[[str, int], None] | None = None):
         self.q: queue.Queue = queue.Queue(maxsize)
         self.keep_latest = keep_latest
-        self.overflow = 0
+        self.max_bytes, self.on_refused = max_bytes, on_refused
+        self.overflow = self.oversized = 0
 
     def _put(self, sample: zenoh.Sample) -> None:
+        size = len(sample.payload)
+        if size > self.max_bytes:
+            self.oversized += 1
+            if self.on_refused is not None:
+                self.on_refused(str(sample.key_expr), size)
+            return
         item = (str(sample.key_expr), sample.payload.to_bytes())
         while True:
             try:
@@ -222,7 +238,9 @@ class Bus:
 
     def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False) -> Inbox:
         """Samples of ``key`` queued for our own thread; ``remote_only`` ignores this session's own puts."""
-        box = Inbox(maxsize, keep_latest)
+        limit = max_payload_bytes(key)
+        box = Inbox(maxsize, keep_latest, limit,
+                    lambda k, n: self.count_drop(k, ValueError(f"payload of {n} bytes exceeds {limit}")))
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._subs.append(self.session.declare_subscriber(key, box._put, allowed_origin=origin))
         return box

@@ -17,6 +17,7 @@ import numpy as np
 
 # Bounds for untrusted payloads: msgpack refuses larger containers before allocating them.
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
+MAX_MODEL_BYTES = 64 * 1024 * 1024      # a model file (rlnav/trainer/weights), the one bigger payload
 MAX_BEAMS = 8192
 MAX_PATH_POSES = 20000
 _UNPACK_LIMITS = dict(max_array_len=MAX_PATH_POSES * 2, max_map_len=256, max_str_len=4096,

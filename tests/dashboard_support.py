@@ -118,12 +118,12 @@ class TrainingFeed:
                         break
                     eps = max(0.05, 0.9 * (1 - i / (0.7 * self.episodes)))
                     ep = run_episode(world, seed=i, epsilon=eps, rng=rng)
-                    bus.put(TrainerKeys.episodes, m.pack(episode_record(self.run_id, i, self.scenario, i, ep, eps)))
+                    bus.put(TrainerKeys.episodes, m.pack(episode_record(self.run_id, i, self.scenario, i, ep, eps)), reliable=True)
                     bus.put(TrainerKeys.status, m.pack({
                         "run_id": self.run_id, "agent": "dqn", "config": {"scenario": self.scenario},
                         "state": "running" if i < self.episodes - 1 else "finished", "episodes": i + 1,
                         "updates": 10 * i, "transitions": 150 * (i + 1), "dropped": 0,
-                        "stamp": time.time()}))
+                        "stamp": time.time()}), reliable=True)
                     self.sent = i + 1
                     self.stop.wait(self.period_s)
         finally:

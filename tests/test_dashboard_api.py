@@ -53,46 +53,47 @@ def wait_for(fn, timeout=15.0, what="condition"):
 
 
 def publish_all(router):
-    """Records, live state and garbage over real Zenoh."""
+    """Records, live state and garbage over real Zenoh, every sample sent reliably: the stream keys'
+    DROP policy may shed a sample on a loaded machine, and this test counts what the dashboard gets."""
     keys = RobotKeys("r1")
     with Bus(connect=[router]) as bus:
         time.sleep(0.5)  # let the subscription reach the router
         bus.put(TrainerKeys.status, m.pack({"run_id": RUN, "agent": "dqn", "config": {"lr": 0.001}, "state": "running",
                                             "episodes": 0, "updates": 0, "transitions": 0, "dropped": 0,
-                                            "stamp": 1_700_000_000.0}))
+                                            "stamp": 1_700_000_000.0}), reliable=True)
         for i in range(12):
-            bus.put(TrainerKeys.episodes, m.pack(episode(i, "collision" if i % 3 == 0 else "reached")))
-        bus.put(TrainerKeys.episodes, b"\xc1 not msgpack")
-        bus.put(TrainerKeys.episodes, m.pack({**episode(99), "reward": float("inf")}))   # refused whole
-        bus.put(TrainerKeys.episodes, m.pack({**episode(98), "outcome": "exploded"}))
+            bus.put(TrainerKeys.episodes, m.pack(episode(i, "collision" if i % 3 == 0 else "reached")), reliable=True)
+        bus.put(TrainerKeys.episodes, b"\xc1 not msgpack", reliable=True)
+        bus.put(TrainerKeys.episodes, m.pack({**episode(99), "reward": float("inf")}), reliable=True)   # refused whole
+        bus.put(TrainerKeys.episodes, m.pack({**episode(98), "outcome": "exploded"}), reliable=True)
         bus.put(TrainerKeys.status, m.pack({"run_id": RUN, "agent": "dqn", "config": {"lr": 0.001}, "state": "finished",
                                             "episodes": 12, "updates": 340, "transitions": 5000, "dropped": 1,
-                                            "stamp": 1_700_000_100.0}))
-        bus.put(EVAL_RESULTS, m.pack(eval_result()))
-        bus.put(EVAL_RESULTS, m.pack({"eval_id": "bad", "runs": []}))
+                                            "stamp": 1_700_000_100.0}), reliable=True)
+        bus.put(EVAL_RESULTS, m.pack(eval_result()), reliable=True)
+        bus.put(EVAL_RESULTS, m.pack({"eval_id": "bad", "runs": []}), reliable=True)
         # a live robot: odom, scan, plan, goal, ground truth, and an outcome event with its record
         for k in range(5):
-            bus.put(keys.odom, m.encode_odom(m.Odom(stamp=time.time(), x=1.0 + k * 0.1, y=2.0, yaw=0.5)))
+            bus.put(keys.odom, m.encode_odom(m.Odom(stamp=time.time(), x=1.0 + k * 0.1, y=2.0, yaw=0.5)), reliable=True)
             time.sleep(0.05)
         import numpy as np
         bus.put(keys.scan, m.encode_scan(m.Scan(stamp=time.time(), angle_min=-math.pi, angle_increment=2 * math.pi / 8,
                                                 range_min=0.12, range_max=3.5,
-                                                ranges=np.array([1.0, np.inf, 2.0, 3.5, 1.0, 1.0, 1.0, 1.0], np.float32))))
-        bus.put(keys.plan, m.encode_path(m.Path(stamp=time.time(), points=np.array([[1.0, 2.0], [5.0, 2.0]]))))
-        bus.put(keys.goal, m.encode_goal(m.Goal(stamp=time.time(), x=5.0, y=2.0)))
+                                                ranges=np.array([1.0, np.inf, 2.0, 3.5, 1.0, 1.0, 1.0, 1.0], np.float32))), reliable=True)
+        bus.put(keys.plan, m.encode_path(m.Path(stamp=time.time(), points=np.array([[1.0, 2.0], [5.0, 2.0]]))), reliable=True)
+        bus.put(keys.goal, m.encode_goal(m.Goal(stamp=time.time(), x=5.0, y=2.0)), reliable=True)
         bus.put(keys.truth, m.pack({"t": 3.0, "pose": [1.4, 2.0, 0.5], "seed": 7, "goal_index": 0, "clearance": 0.8,
-                                    "obstacles": [{"size": [1.0, 3.0, 1.0], "position": [3.0, 2.0]}], "stamp": 1.0}))
-        bus.put(keys.truth, m.pack({"pose": [1.0, "x", 0.0]}))   # malformed: dropped and counted
-        bus.put(keys.odom, b"garbage")
+                                    "obstacles": [{"size": [1.0, 3.0, 1.0], "position": [3.0, 2.0]}], "stamp": 1.0}), reliable=True)
+        bus.put(keys.truth, m.pack({"pose": [1.0, "x", 0.0]}), reliable=True)   # malformed: dropped and counted
+        bus.put(keys.odom, b"garbage", reliable=True)
         bus.put(keys.episode, m.encode_episode(m.Episode(event="start", robot="r1", run=0, seed=7, scenario="scn1b",
-                                                         stamp=time.time())))
+                                                         stamp=time.time())), reliable=True)
         rec = {"seed": 7, "outcome": "reached", "trajectory": [[0.0, -3.9, 0.0, 0.0], [10.0, 4.0, 0.0, 0.0]],
                "planned_path": [[-3.9, 0.0], [4.0, 0.0]], "goals": [[4.0, 0.0]], "obstacles": [],
                "min_clearance_m": 0.4, "time_s": 10.0, "path_area_m2": 1.5, "path_length_m": 7.9,
                "max_lateral_error_m": 0.2}
         bus.put(keys.episode, m.encode_episode(m.Episode(event="outcome", robot="r1", run=0, seed=7, scenario="scn1b",
                                                          stamp=time.time(), outcome="reached", time_s=10.0,
-                                                         extra={"record": rec})))
+                                                         extra={"record": rec})), reliable=True)
         time.sleep(0.5)
 
 

@@ -167,7 +167,7 @@ def stored(client, run_id) -> int:
 
 def ingesting(bus, client, run: str) -> None:
     """Record 0 until the dashboard has it: its subscription and our publisher are then both in place."""
-    assert wait_for(lambda: bus.put("rlnav/trainer/episodes", episode_record(run, 0)) or stored(client, run) >= 1,
+    assert wait_for(lambda: bus.put("rlnav/trainer/episodes", episode_record(run, 0), reliable=True) or stored(client, run) >= 1,
                     20, step=0.3), "the dashboard ingests nothing"
 
 
@@ -186,21 +186,21 @@ def test_dashboard_killed_restarts_with_every_episode_it_had_recorded(up_factory
         i = 1
         while stored(client, run) < 200 and i < 5000:
             for _ in range(20):
-                bus.put("rlnav/trainer/episodes", episode_record(run, i))
+                bus.put("rlnav/trainer/episodes", episode_record(run, i), reliable=True)
                 i += 1
             time.sleep(0.05)
         # keep records flowing while the dashboard is killed, so it dies mid-write
         had = stored(client, run)
         old = up.kill9("dashboard")
         for _ in range(20):
-            bus.put("rlnav/trainer/episodes", episode_record(run, i))
+            bus.put("rlnav/trainer/episodes", episode_record(run, i), reliable=True)
             i += 1
         up.wait_child("dashboard", other_than=old)
         wait_port(up.http, timeout=30)
         after = wait_for(lambda: stored(client, run) >= had and stored(client, run), 20)
         assert integrity(up.data / "dashboard.sqlite") == "ok"
         for _ in range(20):
-            bus.put("rlnav/trainer/episodes", episode_record(run, i))
+            bus.put("rlnav/trainer/episodes", episode_record(run, i), reliable=True)
             i += 1
         grew = wait_for(lambda: stored(client, run) > after and stored(client, run), 10)
         print(f"\nFAULT dashboard kill -9: {had} episodes recorded before the kill, {after} after the restart, "
@@ -245,7 +245,7 @@ def test_dashboard_on_a_full_disk_keeps_serving_and_keeps_what_it_wrote(router, 
             i = 1
             while health(client)["write_failures"] == 0 and i < 20000:
                 for _ in range(50):
-                    bus.put("rlnav/trainer/episodes", episode_record(run, i))
+                    bus.put("rlnav/trainer/episodes", episode_record(run, i), reliable=True)
                     i += 1
                 time.sleep(0.1)
             h = health(client)
@@ -273,7 +273,7 @@ def test_dashboard_read_only_disk_clear_error_and_last_good_file_kept(router, pr
         with Bus(connect=[router]) as bus, httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=5) as client:
             ingesting(bus, client, run)
             for i in range(1, 50):
-                bus.put("rlnav/trainer/episodes", episode_record(run, i))
+                bus.put("rlnav/trainer/episodes", episode_record(run, i), reliable=True)
             assert wait_for(lambda: stored(client, run) == 50, 10), stored(client, run)
         dash.send_signal(signal.SIGTERM)
         dash.wait(20)

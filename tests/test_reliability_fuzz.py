@@ -43,6 +43,23 @@ def test_shared_decoders_refuse_with_decode_error_only(leaf):
     assert DECODERS[leaf](fuzz.valid_templates()[leaf]) is not None
 
 
+def test_a_subscriber_refuses_an_oversized_payload_unread_and_counts_it(router):
+    """Above the decoders' limit a payload is refused in the Zenoh callback, before any copy or decode."""
+    key = RobotKeys("big").cmd_vel
+    with Bus(connect=[router]) as sub, Bus(connect=[router]) as pub:
+        box = sub.inbox(key, maxsize=8, keep_latest=False)
+        time.sleep(0.5)  # the subscription reaches the router
+        pub.put(key, b"\x00" * (m.MAX_PAYLOAD_BYTES + 1), reliable=True)
+        pub.put(key, m.encode_twist(m.Twist(0.1, 0.0)), reliable=True)
+        got = None
+        for _ in range(50):
+            got = got or box.get(timeout=0.1)
+            if got and sub.dropped[key]:
+                break
+        assert got is not None and m.decode_twist(got[1]).v == pytest.approx(0.1)
+        assert box.oversized == 1 and sub.dropped[key] == 1 and box.q.qsize() == 0
+
+
 def start_fuzzer(procs, router: str, keys: list[str], count: int, seed: int = 1, rate: float | None = None,
                  template: str | None = None):
     argv = [sys.executable, "-m", "rlnav.fuzz", "--connect", router, "--count", str(count), "--seed", str(seed)]

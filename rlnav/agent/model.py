@@ -33,6 +33,7 @@ import msgpack
 import numpy as np
 
 from rlnav import __version__
+from rlnav.messages import MAX_MODEL_BYTES
 from rlnav.agent.actions import ActionSet
 from rlnav.agent.encoding import EncodingConfig, Encoder
 from rlnav.agent.reward import RewardConfig
@@ -42,7 +43,6 @@ LEARNING_CODE = ("rlnav/agent", "services/trainer", "services/sim/gym_env.py", "
 FORMAT = "rlnav-model"
 FORMAT_VERSION = 1
 AGENTS = ("dqn", "qlearning")
-MAX_MODEL_BYTES = 64 * 1024 * 1024
 
 
 class ModelError(ValueError):

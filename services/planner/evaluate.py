@@ -189,7 +189,7 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
                       "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in ("dqn", "qlearning") else None),
                       "seed": seed, "replan": replan, "profile": profile,
                       "runs": sorted(records, key=lambda r: r["run"]), "summary": summarise(records)}
-            bus.put(EVAL_RESULTS, eval_payload(result))
+            bus.put(EVAL_RESULTS, eval_payload(result), reliable=True)
             return result
     finally:
         kids.stop()

@@ -63,12 +63,12 @@ class TrainerNode:
 
     def _publish(self, kind: str, payload) -> None:
         if kind == "episode":
-            self.bus.put(TrainerKeys.episodes, wire.encode_episode(payload))
+            self.bus.put(TrainerKeys.episodes, wire.encode_episode(payload), reliable=True)
 
     def publish_weights(self) -> None:
         L = self.run.learner
         m = L.model({"version": L.updates, "episodes": L.episodes, "updates": L.updates})
-        self.bus.put(TrainerKeys.weights, m.to_bytes())
+        self.bus.put(TrainerKeys.weights, m.to_bytes(), reliable=True)
         self._weights_at = time.monotonic()
 
     def status(self) -> dict:
@@ -85,7 +85,7 @@ class TrainerNode:
                             for r, w in self.workers.items()}}
 
     def publish_status(self) -> None:
-        self.bus.put(TrainerKeys.status, wire.encode_status(self.status()))
+        self.bus.put(TrainerKeys.status, wire.encode_status(self.status()), reliable=True)
         self._status_at = time.monotonic()
 
     # ------------------------------------------------------------ inputs
