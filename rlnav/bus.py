@@ -160,12 +160,15 @@ class Inbox:
     ``keep_latest`` drops the oldest sample when full (state topics); otherwise the newest is dropped
     and counted (queues whose consumer must see the backlog, like transitions). A payload above
     ``max_bytes`` is refused before it is copied (a flood of huge garbage costs no copy and no decode)
-    and reported to ``on_refused(key, size)``."""
+    and reported to ``on_refused(key, size)``. ``stamped``: items are ``(key, payload, arrival)`` with the
+    ``time.monotonic()`` of the sample's arrival (a consumer that ages data by arrival, not by when it
+    got round to reading it)."""
 
     def __init__(self, maxsize: int = 64, keep_latest: bool = True, max_bytes: int = msg.MAX_PAYLOAD_BYTES,
-                 on_refused: Callable[[str, int], None] | None = None):
+                 on_refused: Callable[[str, int], None] | None = None, stamped: bool = False):
         self.q: queue.Queue = queue.Queue(maxsize)
         self.keep_latest = keep_latest
+        self.stamped = stamped
         self.max_bytes, self.on_refused = max_bytes, on_refused
         self.overflow = self.oversized = 0
 
@@ -177,6 +180,8 @@ class Inbox:
                 self.on_refused(str(sample.key_expr), size)
             return
         item = (str(sample.key_expr), sample.payload.to_bytes())
+        if self.stamped:
+            item += (time.monotonic(),)
         while True:
             try:
                 self.q.put_nowait(item)
@@ -236,11 +241,14 @@ class Bus:
                 key, express=not reliable, congestion_control=cc)
         pub.put(payload)
 
-    def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False) -> Inbox:
-        """Samples of ``key`` queued for our own thread; ``remote_only`` ignores this session's own puts."""
+    def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False,
+              stamped: bool = False) -> Inbox:
+        """Samples of ``key`` queued for our own thread; ``remote_only`` ignores this session's own puts;
+        ``stamped`` adds each sample's arrival time (``Inbox``)."""
         limit = max_payload_bytes(key)
         box = Inbox(maxsize, keep_latest, limit,
-                    lambda k, n: self.count_drop(k, ValueError(f"payload of {n} bytes exceeds {limit}")))
+                    lambda k, n: self.count_drop(k, ValueError(f"payload of {n} bytes exceeds {limit}")),
+                    stamped=stamped)
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._subs.append(self.session.declare_subscriber(key, box._put, allowed_origin=origin))
         return box

@@ -13,6 +13,7 @@ import os
 import signal
 import sqlite3
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -305,48 +306,85 @@ def test_dashboard_start_on_a_read_only_database_says_so_without_a_traceback(rou
         assert "read-only" in out.lower() or "readonly" in out.lower() or "unable to open" in out.lower(), out
 
 
+class Arrivals:
+    """Every sample of some keys with the moment it reached this process (Zenoh's callback thread, no queue)."""
+
+    def __init__(self, bus: Bus, *keys: str):
+        self.got: list[tuple[float, str, bytes]] = []
+        self.lock = threading.Lock()
+        for k in keys:
+            bus.session.declare_subscriber(k, self._on)
+
+    def _on(self, sample) -> None:
+        t = time.monotonic()
+        with self.lock:
+            self.got.append((t, str(sample.key_expr), sample.payload.to_bytes()))
+
+    def since(self, t0: float) -> list[tuple[float, str, bytes]]:
+        with self.lock:
+            return [g for g in self.got if g[0] >= t0]
+
+
+def moving(c: m.Twist) -> bool:
+    return abs(c.v) > 1e-3 or abs(c.w) > 1e-3
+
+
+def stop_after_loss(arr: Arrivals, keys: RobotKeys, t_kill: float, data_keys: tuple[str, ...]) -> dict:
+    """From the arrivals around a kill: when the last datum (scan or odom) came, when the first zero
+    command after the kill came, and whether any moving command came between the first zero and the
+    first datum of the restarted source."""
+    seen = arr.since(t_kill - 2.0)
+    data = [t for t, k, _ in seen if k in data_keys]
+    cmds = [(t, moving(m.decode_twist(p))) for t, k, p in seen if k == keys.cmd_vel]
+    first_zero = next((t for t, mv in cmds if t >= t_kill and not mv), None)
+    before = [t for t in data if first_zero is None or t < first_zero]
+    last_datum = max(before) if before else None
+    back = next((t for t in data if first_zero is not None and t > first_zero), None)   # the new source's first
+    moved_while_lost = [round(t - t_kill, 3) for t, mv in cmds
+                        if mv and first_zero is not None and t > first_zero and (back is None or t < back)]
+    return {"first_zero_after_kill": None if first_zero is None else first_zero - t_kill,
+            "first_zero_after_datum": None if first_zero is None or last_datum is None else first_zero - last_datum,
+            "last_datum_before_kill": None if last_datum is None else t_kill - last_datum,
+            "moved_while_lost": moved_while_lost}
+
+
 def test_planner_stops_the_robot_within_half_a_second_of_losing_the_sim_and_resumes(up_factory):
+    """The planner's zero comes at most 0.5 s after the last scan or odom it got (issue 7), measured
+    here from the arrivals of the sim's last datum and of the planner's first zero at this client."""
     pytest.importorskip("services.planner.service")
     up = up_factory("--no-train", "--planner", "dwa", "--scenarios", "scn1b")
     keys = RobotKeys("robot0")
     with Bus(connect=[up.ep]) as bus:
-        cmds = bus.inbox(keys.cmd_vel, maxsize=4096, keep_latest=False)
+        arr = Arrivals(bus, keys.cmd_vel, keys.scan, keys.odom)
+        states = bus.inbox(keys.planner_state, maxsize=8)
 
-        def moving(c: m.Twist) -> bool:
-            return abs(c.v) > 1e-3 or abs(c.w) > 1e-3
-
-        def wait_moving(timeout):
+        def wait_moving(since, timeout):
             end = time.monotonic() + timeout
             while time.monotonic() < end:
-                it = cmds.get(timeout=0.5)
-                if it and moving(m.decode_twist(it[1])):
+                if any(k == keys.cmd_vel and moving(m.decode_twist(p)) for _, k, p in arr.since(since)):
                     return True
+                time.sleep(0.1)
             return False
 
-        assert wait_moving(90), "the planner never drove robot0"
+        assert wait_moving(0.0, 90), "the planner never drove robot0"
         time.sleep(1.0)
-        cmds.drain()
         old = up.kill9("sim")
         t_kill = time.monotonic()
-        seen = []   # (seconds after the kill, moving)
-        while time.monotonic() - t_kill < 2.0:
-            it = cmds.get(timeout=0.2)
-            if it:
-                seen.append((time.monotonic() - t_kill, moving(m.decode_twist(it[1]))))
         new = up.wait_child("sim", other_than=old)
-        # the commands until the new sim's first data: those of the sim's absence
-        first_zero = next((t for t, mv in seen if not mv), None)
-        stopped_at = max([t for t, mv in seen if mv and (first_zero is None or t < first_zero)], default=0.0)
-        zeros = [t for t, mv in seen if not mv]
+        time.sleep(2.0)
+        r = stop_after_loss(arr, keys, t_kill, (keys.scan, keys.odom))
         t_back = time.monotonic()
-        resumed = wait_moving(60)
-        print(f"\nFAULT sim kill -9 under the planner: last moving cmd_vel {stopped_at:.2f} s after the kill, "
-              f"first zero {first_zero if first_zero is None else round(first_zero, 2)} s, {len(zeros)} zeros in 2 s; "
-              f"moving again {time.monotonic() - t_back:.1f} s after the new sim (pid {new}) started")
-        assert zeros, "the planner did not publish zeros after losing the sim"
-        # scans older than 0.5 s stop the robot at the next control tick (10 Hz): 0.5 s + one period at most
-        assert first_zero <= 0.6, f"the robot was still commanded to move {first_zero:.2f} s after losing the sim"
-        assert stopped_at <= 0.6
+        resumed = wait_moving(t_back, 60)
+        st = trainer_status(states)
+        print(f"\nFAULT sim kill -9 under the planner (DWA, 10 Hz): last scan/odom {r['last_datum_before_kill']:.3f} s "
+              f"before the kill; first zero cmd_vel {r['first_zero_after_datum']:.3f} s after it "
+              f"({r['first_zero_after_kill']:.3f} s after the kill); moving commands while lost: "
+              f"{r['moved_while_lost']}; watchdog stops {st.get('stale_stops')}; "
+              f"moving again {time.monotonic() - t_back:.1f} s after the new sim (pid {new}) ran 2 s")
+        assert r["first_zero_after_kill"] is not None, "the planner did not publish a zero after losing the sim"
+        assert r["first_zero_after_datum"] <= 0.5, "the robot was still commanded to move 0.5 s after its last data"
+        assert r["first_zero_after_kill"] <= 0.5
+        assert not r["moved_while_lost"], "a moving command after the stop while the sim was away"
         assert resumed, "the robot did not drive again when the sim came back"
 
 

@@ -6,7 +6,11 @@ simulator or a hardware bridge is on the other side. The logic is :class:`Planne
 only moves messages.
 
 - Real time: a command at the control rate, always (zeros with nothing to do, stale data, arrived).
-  The age of scan and odom is measured on this machine's clock from their arrival.
+  The age of scan and odom is measured on this machine's clock from their arrival. A watchdog thread
+  sends the zero the moment the data goes stale, whatever the control loop is doing (a plugin may think
+  for tens of milliseconds): ``--stop-lead`` (20 ms) before the older of scan and odom turns 0.5 s old,
+  so that the stop is on the bus by then. It is not smoothed (an emergency stop, as the e-stop's), and
+  a moving command computed from data that went stale meanwhile is sent as a zero.
 - ``--lockstep``: one command per new scan once a plan is known (a repeated scan, which the sim sends
   while it waits for a command, is answered again), ages on the sim's clock (the stamps).
 - A goal that lies on the current plan just says where the plan's next goal is; any other goal is a
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 
 import numpy as np
@@ -36,6 +41,7 @@ from services.sim import global_planner
 STATE_PERIOD_S = 0.5          # planner/state at 2 Hz
 LOCKSTEP_REPEAT_S = 0.4       # answer a repeated scan (same stamp) after this much wall time
 MAX_GOAL_DISTANCE_M = 1000.0  # a bare goal farther than this is refused (a local planner's plan, not a road trip)
+STOP_LEAD_S = 0.02            # real time: the stale stop is sent this long before the data turns stale_after old
 
 
 def replan_around(plan_kind: str, pose, goal, points: np.ndarray, radius: float, margin: float = 0.15):
@@ -68,9 +74,16 @@ def _goals_of(v) -> list | None:
 
 class PlannerNode:
     def __init__(self, bus: Bus, core: PlannerCore, robot: str, lockstep: bool, rate: float,
-                 replan: bool = False, replan_period: float = 1.0):
+                 replan: bool = False, replan_period: float = 1.0, stop_lead: float = STOP_LEAD_S):
         self.bus, self.core, self.keys = bus, core, RobotKeys(robot)
         self.lockstep, self.period = lockstep, 1.0 / rate
+        # real time: the stale watchdog's state, shared with its thread under ``cv``
+        self.stop_lead = stop_lead
+        self.cv = threading.Condition()
+        self.stale_at = -math.inf        # monotonic time at which the scan or odom we hold goes stale
+        self.moving = False              # the last command sent was not a zero
+        self.halted = False              # the watchdog sent a stop the core has not seen yet
+        self.stale_stops = 0             # stops sent by the watchdog
         self.replan, self.replan_period = replan, replan_period
         self.scan = self.odom = None
         self.scan_rx = self.odom_rx = -math.inf      # monotonic arrival times
@@ -82,7 +95,8 @@ class PlannerNode:
         self.last_state = -math.inf
         self.cmds = 0
         k = self.keys
-        self.boxes = {name: bus.inbox(key, maxsize=n) for name, key, n in (
+        # scan and odom carry their arrival times: their age counts from there, not from when we poll
+        self.boxes = {name: bus.inbox(key, maxsize=n, stamped=name in ("scan", "odom")) for name, key, n in (
             ("plan", k.plan, 4), ("goal", k.goal, 4), ("odom", k.odom, 8), ("scan", k.scan, 8),
             ("episode", k.episode, 16), ("estop", k.estop, 8), ("weights", TrainerKeys.weights, 2))}
 
@@ -131,15 +145,19 @@ class PlannerNode:
             g = self._decode("goal", key, payload, msg.decode_goal)
             if g is not None:
                 self._guarded(key, self._take_goal, (g.x, g.y))
-        for key, payload in b["odom"].drain():
+        for key, payload, rx in b["odom"].drain():
             o = self._decode("odom", key, payload, msg.decode_odom)
             if o is not None:
-                self.odom, self.odom_rx = o, time.monotonic()
+                self.odom, self.odom_rx = o, rx
         new_scan = False
-        for key, payload in ([first_scan] if first_scan else []) + b["scan"].drain():
+        for key, payload, rx in ([first_scan] if first_scan else []) + b["scan"].drain():
             s = self._decode("scan", key, payload, msg.decode_scan)
             if s is not None:
-                self.scan, self.scan_rx, new_scan = s, time.monotonic(), True
+                self.scan, self.scan_rx, new_scan = s, rx, True
+        if not self.lockstep:
+            with self.cv:
+                self.stale_at = min(self.scan_rx, self.odom_rx) + self.core.p.stale_after - self.stop_lead
+                self.cv.notify()
         return new_scan
 
     def _guarded(self, key, fn, arg) -> None:
@@ -191,9 +209,15 @@ class PlannerNode:
             now = max(o.stamp, s.stamp)
             self._maybe_replan(now, pose)
             return self.core.compute(now, pose, vel, s, scan_stamp=s.stamp, odom_stamp=o.stamp)
+        if self.halted:                  # the watchdog stopped the robot: start again from rest
+            with self.cv:
+                self.halted = False
+            self.core.smoother.last = (0.0, 0.0)
         now = time.monotonic()
         self._maybe_replan(now, pose)
-        return self.core.compute(now, pose, vel, s, scan_stamp=self.scan_rx, odom_stamp=self.odom_rx)
+        # aged by stop_lead, so the core's stale rule agrees with the watchdog's
+        return self.core.compute(now, pose, vel, s, scan_stamp=self.scan_rx - self.stop_lead,
+                                 odom_stamp=self.odom_rx - self.stop_lead)
 
     def _maybe_replan(self, now, pose) -> None:
         if not self.replan or self.core.plan is None or now - self.last_replan < self.replan_period:
@@ -209,8 +233,31 @@ class PlannerNode:
         self.core.plugin.set_plan(plan, goals)
 
     def publish(self, v: float, w: float) -> None:
-        self.bus.put(self.keys.cmd_vel, msg.encode_twist(msg.Twist(v, w)))
-        self.cmds += 1
+        if self.lockstep:
+            self.bus.put(self.keys.cmd_vel, msg.encode_twist(msg.Twist(v, w)))
+            self.cmds += 1
+            return
+        with self.cv:
+            if (v or w) and time.monotonic() >= self.stale_at:
+                v, w, _ = self.core._stop("stale")   # the data went stale while the plugin thought
+            self.bus.put(self.keys.cmd_vel, msg.encode_twist(msg.Twist(v, w)))
+            self.cmds += 1
+            self.moving = bool(v or w)
+            self.cv.notify()
+
+    def stale_watchdog(self, stop) -> None:
+        """Real time: a zero on cmd_vel at the moment the data goes stale, if the robot was moving."""
+        zero = msg.encode_twist(msg.Twist(0.0, 0.0))
+        with self.cv:
+            while not stop.is_set():
+                delay = self.stale_at - time.monotonic()
+                if not self.moving or delay > 0:
+                    self.cv.wait(min(delay, 0.5) if self.moving else 0.5)
+                    continue
+                self.bus.put(self.keys.cmd_vel, zero)
+                self.cmds += 1
+                self.stale_stops += 1
+                self.moving, self.halted = False, True
 
     def publish_state(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -222,7 +269,7 @@ class PlannerNode:
             "plugin": c.plugin_name, "status": c.status, "cmd": list(c.last_cmd), "estop": c.estop,
             "dropped": dict(self.bus.dropped), "plugin_errors": c.plugin_errors, "last_error": c.last_error,
             "recoveries": c.recovery.count, "weights_loaded": self.weights_loaded,
-            "weights_refused": self.weights_refused, "commands": self.cmds,
+            "weights_refused": self.weights_refused, "commands": self.cmds, "stale_stops": self.stale_stops,
             "lockstep": self.lockstep, "replan": self.replan, "stamp": time.time()}))
 
     # ------------------------------------------------------------ loops
@@ -246,7 +293,7 @@ class PlannerNode:
                     if item is not None:
                         o = self._decode("odom", item[0], item[1], msg.decode_odom)
                         if o is not None:
-                            self.odom, self.odom_rx = o, time.monotonic()
+                            self.odom, self.odom_rx = o, item[2]
                 if self.answered is None or st != self.answered[0] or \
                         time.monotonic() - self.answered[1] >= LOCKSTEP_REPEAT_S:
                     v, w, _ = self.decide()
@@ -255,18 +302,25 @@ class PlannerNode:
             self.publish_state()
 
     def run_realtime(self, stop) -> None:
+        watchdog = threading.Thread(target=self.stale_watchdog, args=(stop,), name="stale-watchdog", daemon=True)
+        watchdog.start()
         next_tick = time.monotonic()
-        while not stop.is_set():
-            self.poll()
-            v, w, _ = self.decide()
-            self.publish(v, w)
-            self.publish_state()
-            next_tick += self.period
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                stop.wait(delay)
-            else:
-                next_tick = time.monotonic()
+        try:
+            while not stop.is_set():
+                self.poll()
+                v, w, _ = self.decide()
+                self.publish(v, w)
+                self.publish_state()
+                next_tick += self.period
+                delay = next_tick - time.monotonic()
+                if delay > 0:
+                    stop.wait(delay)
+                else:
+                    next_tick = time.monotonic()
+        finally:
+            with self.cv:
+                self.cv.notify()
+            watchdog.join(timeout=1.0)
 
 
 # ---------------------------------------------------------------- CLI
@@ -282,11 +336,17 @@ def add_arguments(p) -> None:
     p.add_argument("--replan", action="store_true", help="global replanning around scanned obstacles (off by default)")
     p.add_argument("--replan-period", type=float, default=1.0, help="seconds between replans with --replan")
     p.add_argument("--no-smoother", action="store_true", help="turn the velocity smoother off")
+    p.add_argument("--stop-lead", type=float, default=STOP_LEAD_S,
+                   help="real time: seconds before scan or odom turn 0.5 s old at which the stop is sent "
+                        "(its own wake-up and delivery), so the zero is on the bus by then")
 
 
 def run(args) -> int:
     if args.rate <= 0 or not math.isfinite(args.rate):
         print("rlnav planner: --rate must be positive", file=sys.stderr)
+        return 2
+    if not (0.0 <= args.stop_lead < 0.5):
+        print("rlnav planner: --stop-lead must be in [0, 0.5) seconds", file=sys.stderr)
         return 2
     try:
         core = PlannerCore(args.planner, get_profile(args.profile), model=args.model,
@@ -296,7 +356,8 @@ def run(args) -> int:
         return 2
     stop = stop_on_signals()
     with Bus.from_args(args) as bus:
-        node = PlannerNode(bus, core, args.robot, args.lockstep, args.rate, args.replan, args.replan_period)
+        node = PlannerNode(bus, core, args.robot, args.lockstep, args.rate, args.replan, args.replan_period,
+                           args.stop_lead)
         print(f"[rlnav] planner {args.planner} robot={args.robot} "
               f"{'lockstep' if args.lockstep else f'{args.rate:g} Hz'} replan={'on' if args.replan else 'off'}",
               flush=True)
