@@ -23,9 +23,12 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_port(port: int, host: str = "127.0.0.1", timeout: float = 15.0) -> None:
+def wait_port(port: int, host: str = "127.0.0.1", timeout: float = 15.0, alive=lambda: True) -> None:
+    """Wait until something listens on ``port``; ``alive()`` turning false (the server died) ends it early."""
     end = time.time() + timeout
     while time.time() < end:
+        if not alive():
+            raise ChildFailed(f"the process meant to listen on {host}:{port} exited")
         with socket.socket() as s:
             if s.connect_ex((host, port)) == 0:
                 return
@@ -48,6 +51,10 @@ class Child:
     restarts: int = 0
     next_start: float = 0.0
     log: object = None
+
+
+class ChildFailed(RuntimeError):
+    pass
 
 
 class Supervisor:
@@ -94,6 +101,14 @@ class Supervisor:
                 self._spawn(c)
         return dead
 
+    def check(self) -> None:
+        """Raise :class:`ChildFailed` when a child that is not restarted has exited with an error."""
+        for c in self.children:
+            code = c.proc.poll() if c.proc else None
+            if not c.restart and code not in (None, 0):
+                where = f" (log: {os.path.join(self.log_dir, c.name + '.log')})" if self.log_dir else ""
+                raise ChildFailed(f"{c.name} exited with code {code}{where}")
+
     def stop_all(self, timeout: float = 8.0) -> None:
         """SIGTERM every child (last started first), then SIGKILL what is left after ``timeout``."""
         for c in reversed(self.children):
@@ -120,11 +135,10 @@ class Supervisor:
         self.stop_all()
 
 
-@contextlib.contextmanager
-def private_router(sup: Supervisor):
-    """A router on a free loopback port for one command's own processes; yields its endpoint."""
+def start_router(sup: Supervisor) -> str:
+    """A router on a free loopback port for one command's own processes; returns its endpoint."""
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    sup.start("router", rlnav_argv("router", "--listen", ep), restart=False)
-    wait_port(port)
-    yield ep
+    router = sup.start("router", rlnav_argv("router", "--listen", ep), restart=False)
+    wait_port(port, alive=lambda: router.proc.poll() is None)
+    return ep

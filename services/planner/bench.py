@@ -24,7 +24,7 @@ from rlnav.bus import Bus, RobotKeys
 from rlnav.profile import PROFILES
 from rlnav.scenario import load_scenario
 from services.planner.core import PLUGINS, PlannerCore
-from services.planner.evaluate import Children, _wait_port, free_port
+from rlnav.procs import Supervisor, rlnav_argv, start_router
 from services.sim.world import World
 
 REPO = Path(__file__).resolve().parents[2]
@@ -93,17 +93,15 @@ def decision_times(plugins, n: int, tmp: Path) -> list[dict]:
 
 
 def latency(planner: str, model: str | None, rates, seconds: float) -> list[dict]:
-    kids = Children()
+    kids = Supervisor(quiet=True)
     out = []
     try:
-        port = free_port()
-        ep = f"tcp/127.0.0.1:{port}"
-        _wait_port(port, kids.start("router", "router", "--listen", ep))
+        ep = start_router(kids)
         keys = RobotKeys("bench0")
         args = ["planner", "--planner", planner, "--lockstep", "--robot", "bench0", "--connect", ep]
         if model:
             args += ["--model", model]
-        kids.start("planner", *args)
+        kids.start("planner", rlnav_argv(*args), restart=False)
         world = World(load_scenario("scn1c"), PROFILES["burger_sim"])
         world.reset(0)
         scan_msg = world.scan()
@@ -144,7 +142,7 @@ def latency(planner: str, model: str | None, rates, seconds: float) -> list[dict
                             "p50_us": pct(lat, 50) if lat else math.nan, "p99_us": pct(lat, 99) if lat else math.nan})
         world.close()
     finally:
-        kids.stop()
+        kids.stop_all()
     return out
 
 

@@ -14,11 +14,7 @@ and writes a Markdown table and one trajectory picture per row and planner (figs
 from __future__ import annotations
 
 import json
-import math
-import os
 import signal
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,12 +22,12 @@ from pathlib import Path
 from rlnav import messages as msg
 from rlnav.bus import EVAL_RESULTS, Bus, RobotKeys, add_bus_args
 from rlnav.metrics import mean_std
+from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
 from rlnav.runtime import atomic_write
 from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario
 from services.planner.core import PLUGINS
 
 REPO = Path(__file__).resolve().parents[2]
-RLNAV = [sys.executable, "-m", "rlnav.cli"]
 PAPER_ROWS = ["scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4"]
 PAPER_PLANNERS = ["dqn", "qlearning", "dwa", "teb"]
 # The paper's Table 3 (DQN; TEB and DWA failed where the box blocks the path, Sect. 5).
@@ -49,59 +45,11 @@ class EvalError(RuntimeError):
     pass
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, proc: subprocess.Popen, timeout: float = 15.0) -> None:
-    end = time.time() + timeout
-    while time.time() < end:
-        if proc.poll() is not None:
-            raise EvalError(f"the router exited with code {proc.returncode}")
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise EvalError(f"the router does not listen on port {port}")
-
-
-class Children:
-    """Child processes, each in its own process group, all stopped at the end."""
-
-    def __init__(self, log_dir: Path | None = None):
-        self.procs: list[tuple[str, subprocess.Popen]] = []
-        self.log_dir = log_dir
-
-    def start(self, name: str, *args) -> subprocess.Popen:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        out = open(self.log_dir / f"{name}.log", "w") if self.log_dir else subprocess.DEVNULL
-        p = subprocess.Popen([*RLNAV, *args], cwd=REPO, env=env, start_new_session=True,
-                             stdout=out, stderr=subprocess.STDOUT)
-        self.procs.append((name, p))
-        return p
-
-    def check(self) -> None:
-        for name, p in self.procs:
-            if p.poll() is not None and p.returncode != 0:
-                raise EvalError(f"{name} exited with code {p.returncode}"
-                                + (f" (log: {self.log_dir / (name + '.log')})" if self.log_dir else ""))
-
-    def stop(self) -> None:
-        for _, p in reversed(self.procs):
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGTERM)
-                except ProcessLookupError:
-                    pass
-        for _, p in self.procs:
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
-        self.procs.clear()
+def _check(kids: Supervisor) -> None:
+    try:
+        kids.check()
+    except ChildFailed as e:
+        raise EvalError(str(e)) from None
 
 
 def summarise(runs: list[dict]) -> dict:
@@ -136,17 +84,12 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
     if n < 1:
         raise EvalError("--runs must be at least 1")
     scen_arg = str(sc.path or scenario)
-    kids = Children(log_dir)
+    kids = Supervisor(str(log_dir) if log_dir else None, quiet=True)
     try:
-        if connect:
-            endpoints = list(connect)
-        elif router:
-            endpoints = [router]
+        if connect or router:
+            endpoints = list(connect) if connect else [router]
         else:
-            port = free_port()
-            ep = f"tcp/127.0.0.1:{port}"
-            _wait_port(port, kids.start("router", "router", "--listen", ep))
-            endpoints = [ep]
+            endpoints = [start_router(kids)]
         with Bus(connect=endpoints) as bus:
             episodes = bus.inbox(RobotKeys(robot).episode, maxsize=256, keep_latest=False)
             common = ["--connect", endpoints[0], "--robot", robot]
@@ -155,10 +98,10 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
                 pargs += ["--model", str(model)]
             if replan:
                 pargs.append("--replan")
-            kids.start("planner", *pargs)
+            kids.start("planner", rlnav_argv(*pargs), restart=False)
             time.sleep(0.5)    # let the planner subscribe before the first scan
-            kids.start("sim", "sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n), "--seed", str(seed),
-                       "--profile", profile, *common)
+            kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n),
+                                         "--seed", str(seed), "--profile", profile, *common), restart=False)
             steps = sc.time_limit / 0.1
             budget = 30.0 + steps * 0.3          # wall seconds per run at worst (TEB on a busy machine)
             records: list[dict] = []
@@ -166,7 +109,7 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
             while len(records) < n:
                 if time.monotonic() > deadline:
                     raise EvalError(f"run {len(records)} of {sc.name} with {planner} took over {budget:.0f} s of wall time")
-                kids.check()
+                _check(kids)
                 item = episodes.get(timeout=0.5)
                 if item is None:
                     continue
@@ -192,7 +135,7 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
             bus.put(EVAL_RESULTS, eval_payload(result), reliable=True)
             return result
     finally:
-        kids.stop()
+        kids.stop_all()
 
 
 # ---------------------------------------------------------------- output
@@ -348,11 +291,9 @@ def run_paper(args, logs) -> int:
         print(f"rlnav eval --paper: unknown row(s) or planner(s) {bad}", file=sys.stderr)
         return 2
     results, missing = [], []
-    kids = Children(logs)
+    kids = Supervisor(str(logs) if logs else None, quiet=True)
     try:
-        port = free_port()
-        ep = f"tcp/127.0.0.1:{port}"
-        _wait_port(port, kids.start("router", "router", "--listen", ep))
+        ep = start_router(kids)
         for planner in planners:
             model = args.model if planner in ("dqn", "qlearning") and args.model else None
             if planner in ("dqn", "qlearning") and model is None and not (REPO / "models" / f"{planner}_default.rlnav").exists():
@@ -373,7 +314,7 @@ def run_paper(args, logs) -> int:
                 print(f"{row} {planner}: {r['summary']['successes']}/{r['summary']['runs']} "
                       f"({time.time() - t0:.0f} s wall)", flush=True)
     finally:
-        kids.stop()
+        kids.stop_all()
     # the table covers every row and planner evaluated into this folder (runs may be split up)
     done = {(r["scenario"], r["planner"]) for r in results}
     for row in PAPER_ROWS:
