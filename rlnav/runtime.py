@@ -78,3 +78,57 @@ def set_torch_threads(n: int = 1) -> None:
         torch.set_num_interop_threads(1)
     except (ImportError, RuntimeError):
         pass
+
+
+class LineLog:
+    """An append-only file of lines where every line is whole: a write that fails (disk full, read-only,
+    I/O error) is cut back to where the file ended before it, so a reader never sees half a line, and
+    the lines are kept (up to ``max_pending_bytes``, the oldest dropped and counted in ``lost``) to be
+    written first by the next :meth:`append` or :meth:`flush`. Raises the ``OSError`` of a failed write
+    after cutting back; the caller reports it and goes on."""
+
+    def __init__(self, path, max_pending_bytes: int = 8 << 20, mode: int | None = None):
+        self.path = Path(path)
+        self.max_pending_bytes = max_pending_bytes
+        self.mode = 0o666 & ~_UMASK if mode is None else mode
+        self.pending: list[bytes] = []
+        self.pending_bytes = 0
+        self.lost = 0
+        self._fd: int | None = None
+
+    def append(self, line: str | bytes) -> None:
+        b = line.encode() if isinstance(line, str) else line
+        if not b.endswith(b"\n"):
+            b += b"\n"
+        self.pending.append(b)
+        self.pending_bytes += len(b)
+        while self.pending_bytes > self.max_pending_bytes and len(self.pending) > 1:
+            self.pending_bytes -= len(self.pending.pop(0))
+            self.lost += 1
+        self.flush()
+
+    def flush(self) -> None:
+        """Write the lines not yet written, all of them or none."""
+        if not self.pending:
+            return
+        if self._fd is None:
+            self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, self.mode)
+        data = memoryview(b"".join(self.pending))
+        end = os.fstat(self._fd).st_size
+        try:
+            while data:
+                n = os.write(self._fd, data)
+                data = data[n:]
+        except OSError:
+            try:
+                os.ftruncate(self._fd, end)
+            except OSError:
+                pass
+            raise
+        self.pending.clear()
+        self.pending_bytes = 0
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None

@@ -507,19 +507,63 @@ def test_trainer_on_a_full_disk_keeps_its_last_good_checkpoint(router, procs, tm
         assert not leftovers
 
 
-@pytest.mark.xfail(strict=True, reason="found by this suite: on a full disk the trainer dies with an OSError traceback "
-                   "from save_checkpoint (services/trainer/learning.py); expected a clear one-line error (and going on "
-                   "or a clean exit); remove this mark with the fix")
 def test_trainer_on_a_full_disk_says_so_without_a_traceback(router, procs, tmp_path):
+    """Disk full under the trainer: one clear line (path, reason), no traceback, learning goes on, the
+    failures counted in its status, the last good checkpoint whole, no half line in episodes.jsonl;
+    once space is freed the next checkpoint and the held-back records are written."""
     pytest.importorskip("services.trainer.service")
-    with tmpfs(tmp_path / "small", "700k") as data:
+    from services.trainer.learning import unpack_checkpoint
+    with tmpfs(tmp_path / "small", "700k") as data, Bus(connect=[router]) as bus:
+        status = bus.inbox("rlnav/trainer/status", maxsize=8)
+        filler = data / "filler"
+        filler.write_bytes(b"\0" * 300_000)   # freed later: the disk comes back
+        run_dir = data / "run"
         log = tmp_path / "t.log"
-        procs.start("trainer", "--run-dir", str(data / "run"), *TRAINER_QUICK, "--connect", router,
-                    stdout=open(log, "w"))
+        t = procs.start("trainer", "--run-dir", str(run_dir), *TRAINER_QUICK, "--connect", router,
+                        stdout=open(log, "w"))
         procs.start("worker", "--robot", "w1", "--connect", router, stdout=subprocess.DEVNULL)
-        assert wait_for(lambda: "No space left" in log.read_text(), 300)
-        time.sleep(1.0)
-        assert "Traceback" not in log.read_text()
+        assert wait_for(lambda: "No space left" in log.read_text(), 300), log.read_text()[-2000:]
+        failed = trainer_status(status)
+        time.sleep(5.0)
+        later = wait_for(lambda: (lambda st: st if st.get("episodes", 0) > failed["episodes"] else None)(
+            trainer_status(status, 1)), 30)
+        text = log.read_text()
+        said = [ln for ln in text.splitlines() if "No space left" in ln]
+        ckpt = run_dir / "checkpoint.rlnav-ckpt"
+        kept = unpack_checkpoint(ckpt.read_bytes()) if ckpt.exists() else None
+        assert t.poll() is None, text[-2000:]
+        assert "Traceback" not in text, text[-3000:]
+        assert said and ("checkpoint.rlnav-ckpt" in said[0] or "episodes.jsonl" in said[0]), said
+        assert later, "the trainer stopped learning on a full disk"
+        wf = later["write_failures"]
+        assert wf["checkpoint"] + wf["episodes_log"] > 0, later
+        assert not [p.name for p in run_dir.iterdir() if p.name.endswith(".tmp")]
+        lines_full = jsonl_whole(run_dir / "episodes.jsonl")
+        # space again: the next checkpoint and the held-back records go through
+        filler.unlink()
+        back = wait_for(lambda: any("checkpoint.rlnav-ckpt written again" in ln for ln in log.read_text().splitlines()),
+                        120)
+        again = unpack_checkpoint(ckpt.read_bytes())
+        st = trainer_status(status)
+        lines = jsonl_whole(run_dir / "episodes.jsonl")
+        t.send_signal(signal.SIGTERM)
+        rc = t.wait(60)
+        text = log.read_text()
+        print(f"\nFAULT trainer disk full (tmpfs 700k, 300 kB freed later): said {said[0].strip()!r}; "
+              f"{len(said)} such lines; learning went on: {failed['episodes']} -> {later['episodes']} episodes "
+              f"after the first failure; write failures {wf}; checkpoint kept at episode "
+              f"{kept and kept['episodes']}, {lines_full} whole lines; after freeing space: "
+              f"{[ln.strip() for ln in text.splitlines() if 'written again' in ln][:2]}, checkpoint at episode "
+              f"{again['episodes']}, {lines} whole lines (trainer at {st.get('episodes')}); "
+              f"exit {rc} on SIGTERM")
+        assert back, text[-2000:]
+        assert kept is None or again["episodes"] > kept["episodes"]
+        assert "Traceback" not in text, text[-3000:]
+        assert rc in (0, 1)
+        assert (rc == 1) == ("not written" in text), text[-1000:]
+        if rc == 0:     # everything held back was written at the end: one whole line per episode
+            stopped = next(ln for ln in text.splitlines() if "trainer stopped:" in ln)
+            assert jsonl_whole(run_dir / "episodes.jsonl") == int(stopped.split("stopped:")[1].split()[0]), stopped
 
 
 def test_router_restart_under_training_every_service_reconnects(up_factory):

@@ -15,10 +15,16 @@ atomically (networks, optimiser, counters, schedule, curriculum); started again 
 is reported lost and its half-built n-step transitions forgotten; training goes on with the others, and
 a worker that comes back rejoins. Workers on other hosts need nothing but a reachable router: the
 endpoints are configuration (``--connect``).
+
+A write that fails (disk full, read-only) does not stop training (:class:`GuardedRunFiles`): one line
+says which file and why, the status counts it (``write_failures``), the last good checkpoint and best
+model stay whole, no line of episodes.jsonl is left half, and the next checkpoint (and episode) tries
+again. A trainer that stops with its final checkpoint or episode records unwritten exits with status 1.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -29,12 +35,84 @@ from rlnav.agent.model import ModelError, ModelFile
 from rlnav.bus import Bus, TrainerKeys, add_bus_args
 from rlnav.messages import DecodeError, unpack
 from rlnav.procs import free_port, rlnav_argv, wait_port
-from rlnav.runtime import set_torch_threads, stop_on_signals
+from rlnav.runtime import LineLog, set_torch_threads, stop_on_signals
 from services.trainer import wire
 from services.trainer.learning import RunFiles, TrainingRun
 
 TRANSITIONS_INBOX = 8192
 MAX_WORKERS = 128          # entries in the workers table (lost ones are forgotten first)
+
+
+class GuardedRunFiles(RunFiles):
+    """A run's files for a trainer that must outlive its disk: a write that fails is said in one line
+    (which file, the system's reason: ``No space left on device``), counted in ``failures`` and tried
+    again, while learning goes on in memory.
+
+    - episodes.jsonl: whole lines only (:class:`rlnav.runtime.LineLog`); records that could not be
+      written are kept (8 MB at most, the oldest dropped and counted) and written first with the next one;
+    - the checkpoint: written atomically, so the last good one stays whole; tried again at the next one;
+    - the best model (the greedy evaluation writes it): the previous one stays (``TrainerNode``)."""
+
+    KINDS = {"checkpoint": "checkpoint", "episodes_log": "episode log", "best_model": "best model"}
+
+    def __init__(self, run_dir, out: str | None = None, say=print):
+        super().__init__(run_dir, out)
+        self.say = say
+        self.lines = LineLog(self.log_path)
+        self.failures = {k: 0 for k in self.KINDS}
+        self.failing: dict[str, str] = {}      # kind -> reason, while its last write failed
+        self.last_error: str | None = None
+
+    def failed(self, kind: str, path, err: OSError, then: str) -> None:
+        self.failures[kind] += 1
+        n = self.failures[kind]
+        reason = err.strerror or str(err)
+        self.failing[kind] = reason
+        self.last_error = f"{path}: {reason}"
+        if n & (n - 1) == 0:    # the 1st, 2nd, 4th... failure: a full disk cannot flood the log
+            self.say(f"[rlnav] trainer: could not write {path}: {reason} (failed write {n} of the "
+                     f"{self.KINDS[kind]}); {then}", flush=True)
+
+    def recovered(self, kind: str, path) -> None:
+        if self.failing.pop(kind, None) is not None:
+            self.say(f"[rlnav] trainer: {path} written again ({self.failures[kind]} failed writes so far)", flush=True)
+
+    def log(self, record: dict) -> None:
+        try:
+            self.lines.append(json.dumps(record, separators=(",", ":")))
+        except OSError as e:
+            self.failed("episodes_log", self.log_path, e,
+                        f"{len(self.lines.pending)} records kept in memory, written with the next episode")
+        else:
+            self.recovered("episodes_log", self.log_path)
+
+    def save_checkpoint(self, data: bytes) -> None:
+        try:
+            super().save_checkpoint(data)
+        except OSError as e:
+            self.failed("checkpoint", self.ckpt_path, e,
+                        "the last good checkpoint is kept; training goes on in memory, the next checkpoint tries again")
+        else:
+            self.recovered("checkpoint", self.ckpt_path)
+
+    def unwritten(self) -> list[str]:
+        """What a trainer stopping now would lose, in words (empty when every write went through)."""
+        out = []
+        if "checkpoint" in self.failing:
+            out.append(f"the final checkpoint ({self.ckpt_path}: {self.failing['checkpoint']}; the last good one stays)")
+        if self.lines.pending or self.lines.lost:
+            out.append(f"{len(self.lines.pending) + self.lines.lost} episode records of {self.log_path}")
+        return out
+
+    def close(self) -> None:
+        try:
+            self.lines.flush()
+        except OSError as e:
+            self.failed("episodes_log", self.log_path, e, f"{len(self.lines.pending)} records are lost")
+        else:
+            self.recovered("episodes_log", self.log_path)
+        self.lines.close()
+        super().close()
 
 
 class TrainerNode:
@@ -80,6 +158,8 @@ class TrainerNode:
                 "epsilon": L.epsilon(), "stage": self.run.stage_name, "weights_version": L.updates,
                 "accepting": self._accepting, "owed_updates": L.owed(),
                 "best": L.best, "solved": self.run.solved,
+                "write_failures": dict(getattr(self.run.files, "failures", {})),
+                "last_write_error": getattr(self.run.files, "last_error", None),
                 "workers": {r: {"transitions": w["transitions"], "episodes": w["episodes"],
                                 "alive": w["alive"], "seen_s_ago": round(now - w["seen"], 1)}
                             for r, w in self.workers.items()}}
@@ -137,7 +217,7 @@ class TrainerNode:
             n += b["n"]
             if b["record"] is not None and self.state == "running" and not self.run.done():
                 w["episodes"] += 1
-                self.run.episode_done({**b["record"], "robot": robot})
+                self._writing(self.run.episode_done, {**b["record"], "robot": robot})
         for key, payload in self.heartbeats.drain():
             try:
                 hb = unpack(payload)
@@ -146,6 +226,18 @@ class TrainerNode:
             if hb.get("run_id") in (None, self.run.run_id) and hb.get("robot") == key.rsplit("/", 1)[-1]:
                 self._seen(hb["robot"])
         return n
+
+    def _writing(self, fn, *args) -> None:
+        """``fn`` may write the best model (a greedy evaluation): with GuardedRunFiles a failed write is
+        reported and training goes on, the previous best model kept."""
+        try:
+            fn(*args)
+        except OSError as e:
+            files = self.run.files
+            if not isinstance(files, GuardedRunFiles):
+                raise
+            files.failed("best_model", e.filename or files.out, e, f"the previous best model {files.out} is kept; "
+                         "the next evaluation tries again")
 
     def check_workers(self) -> None:
         now = time.monotonic()
@@ -207,7 +299,7 @@ class TrainerNode:
             return
         self.state = state
         if state == "finished":          # stopped by a signal: save and go, no evaluation to wait for
-            self.run.finish()
+            self._writing(self.run.finish)
         self.run.checkpoint()
         self.publish_weights()
         for _ in range(3):
@@ -255,7 +347,11 @@ def run(args) -> int:
         return 2
     set_torch_threads(args.threads)
     stop = stop_on_signals()
-    files = RunFiles(args.run_dir, args.out)
+    try:
+        files = GuardedRunFiles(args.run_dir, args.out)
+    except OSError as e:
+        print(f"rlnav trainer: cannot use the run dir {args.run_dir}: {e.strerror or e}", file=sys.stderr)
+        return 2
     if args.init_model:       # fine-tuning a trained model: explore as at the end of a run, not from scratch
         cfg = cfg.replace(eps_start=cfg.eps_end)
     run = TrainingRun(cfg, new_run_id(cfg, args.config), files)
@@ -282,6 +378,10 @@ def run(args) -> int:
         L = node.run.learner
         print(f"[rlnav] trainer {node.state}: {L.episodes} episodes, {L.updates} updates, {L.transitions} "
               f"transitions, {L.dropped + node.dropped_batches} dropped; best {L.best}", flush=True)
+    lost = files.unwritten()
+    if lost:
+        print(f"rlnav trainer: not written: {'; '.join(lost)}", file=sys.stderr, flush=True)
+        return 1
     return 0
 
 
@@ -308,7 +408,7 @@ def train_with_workers(cfg: TrainConfig, run_id: str, run_dir: str, out: str | N
                                                      *sum((["--connect", e] for e in endpoints), [])), env=env,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         stop = stop_on_signals()
-        files = RunFiles(run_dir, out)
+        files = GuardedRunFiles(run_dir, out, say=say)
         t0 = time.perf_counter()
         with Bus(connect=endpoints) as bus:
             node = TrainerNode(bus, TrainingRun(cfg, run_id, files, say=say), say=say)
