@@ -221,6 +221,7 @@ class Bus:
         self.session = open_session(conf, connect, wait_s if mode == "client" else 0)
         self._pubs: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._subs: list = []
+        self._inboxes: list[tuple[str, Inbox]] = []
         self._threads: list[threading.Thread] = []
         self.dropped: collections.Counter = collections.Counter()
         self.closed = threading.Event()
@@ -251,7 +252,15 @@ class Bus:
                     stamped=stamped)
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._subs.append(self.session.declare_subscriber(key, box._put, allowed_origin=origin))
+        self._inboxes.append((key, box))
         return box
+
+    def overflowed(self) -> dict[str, int]:
+        """Samples discarded unread because an inbox was full (a flood, a slow consumer), by key."""
+        out: collections.Counter = collections.Counter()
+        for key, box in self._inboxes:
+            out[key] += box.overflow
+        return {k: n for k, n in out.items() if n}
 
     def on(self, key: str, decode: Callable[[bytes], object], handle: Callable[[str, object], None],
            maxsize: int = 64, keep_latest: bool = True) -> None:

@@ -133,7 +133,7 @@ class Ros1Bridge(ToRlnav):
     def status(self) -> dict:
         with self.lock:
             return {"bridge": "ros1", "goal_status": self.core.tracker.state, "dropped": dict(self.core.dropped), "forwarded": dict(self.core.forwarded),
-                    "bus_dropped": dict(self.bus.dropped), "master": rosgraph.get_master_uri()}
+                    "bus_dropped": dict(self.bus.dropped), "bus_overflow": self.bus.overflowed(), "master": rosgraph.get_master_uri()}
 
 
 def run(args) -> int:

@@ -143,7 +143,7 @@ class Ros2Bridge(ToRlnav):
         with self.lock:
             return {"bridge": "ros2", "layout": self.layout.name, "goal_status": self.core.tracker.state,
                     "dropped": dict(self.core.dropped), "forwarded": dict(self.core.forwarded),
-                    "bus_dropped": dict(self.bus.dropped), "inputs": self.input_keys,
+                    "bus_dropped": dict(self.bus.dropped), "bus_overflow": self.bus.overflowed(), "inputs": self.input_keys,
                     "cmd_key": self.layout.key(self.cmd_ep)}
 
     def close(self) -> None:
