@@ -70,13 +70,13 @@ def test_planner_stops_within_half_a_second_of_losing_the_bridge_and_resumes(pro
         t_kill = time.monotonic()
         bridge.wait(10)
         time.sleep(2.0)
-        r = stop_after_loss(arr, KEYS, t_kill, (KEYS.scan, KEYS.odom))
         zeros = sum(1 for t, k, p in arr.since(t_kill) if k == KEYS.cmd_vel and not moving(m.decode_twist(p)))
         t_new = time.monotonic()
         start_bridge(procs, router, roscore)
         back = wait_for(lambda: driving(t_new), 60)
         again = time.monotonic() - t_new
-        first_data = next((t - t_new for t, k, _ in arr.since(t_new) if k in (KEYS.scan, KEYS.odom)), None)
+        r = stop_after_loss(arr, KEYS, t_kill, (KEYS.scan, KEYS.odom))
+        first_data = r["data_again_after_kill"] and r["data_again_after_kill"] - (t_new - t_kill)
         st = {}
         for _, p in states.drain():
             st = m.unpack(p)
@@ -84,8 +84,9 @@ def test_planner_stops_within_half_a_second_of_losing_the_bridge_and_resumes(pro
               f"{r['last_datum_before_kill']:.3f} s before the kill; first zero cmd_vel "
               f"{r['first_zero_after_datum']:.3f} s after it ({r['first_zero_after_kill']:.3f} s after the kill), "
               f"{zeros} zeros in 2 s, moving commands while lost: {r['moved_while_lost']}; watchdog stops "
-              f"{st.get('stale_stops')}; new bridge: first data {first_data if first_data is None else round(first_data, 1)} s "
-              f"after its start, robot driving again {again:.1f} s after it")
+              f"{st.get('stale_stops')}; new bridge: first data {first_data if first_data is None else round(first_data, 2)} s "
+              f"after its start, a moving command {r['moving_after_data_again'] if first_data is None else round(r['moving_after_data_again'], 2)} s "
+              f"after that data, the robot's odometry showing motion {again:.1f} s after the bridge's start")
         assert r["first_zero_after_kill"] is not None, "the planner did not publish a zero after losing the bridge"
         assert r["first_zero_after_datum"] <= 0.5, "the robot was still commanded to move 0.5 s after its last data"
         assert r["first_zero_after_kill"] <= 0.5

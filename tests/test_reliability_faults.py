@@ -331,8 +331,8 @@ def moving(c: m.Twist) -> bool:
 
 def stop_after_loss(arr: Arrivals, keys: RobotKeys, t_kill: float, data_keys: tuple[str, ...]) -> dict:
     """From the arrivals around a kill: when the last datum (scan or odom) came, when the first zero
-    command after the kill came, and whether any moving command came between the first zero and the
-    first datum of the restarted source."""
+    command after the kill came, whether any moving command came between the first zero and the
+    first datum of the restarted source, and when that datum and the next moving command came."""
     seen = arr.since(t_kill - 2.0)
     data = [t for t, k, _ in seen if k in data_keys]
     cmds = [(t, moving(m.decode_twist(p))) for t, k, p in seen if k == keys.cmd_vel]
@@ -342,7 +342,10 @@ def stop_after_loss(arr: Arrivals, keys: RobotKeys, t_kill: float, data_keys: tu
     back = next((t for t in data if first_zero is not None and t > first_zero), None)   # the new source's first
     moved_while_lost = [round(t - t_kill, 3) for t, mv in cmds
                         if mv and first_zero is not None and t > first_zero and (back is None or t < back)]
+    moving_again = next((t for t, mv in cmds if mv and back is not None and t > back), None)
     return {"first_zero_after_kill": None if first_zero is None else first_zero - t_kill,
+            "data_again_after_kill": None if back is None else back - t_kill,
+            "moving_after_data_again": None if moving_again is None else moving_again - back,
             "first_zero_after_datum": None if first_zero is None or last_datum is None else first_zero - last_datum,
             "last_datum_before_kill": None if last_datum is None else t_kill - last_datum,
             "moved_while_lost": moved_while_lost}
@@ -371,16 +374,15 @@ def test_planner_stops_the_robot_within_half_a_second_of_losing_the_sim_and_resu
         old = up.kill9("sim")
         t_kill = time.monotonic()
         new = up.wait_child("sim", other_than=old)
-        time.sleep(2.0)
+        resumed = wait_moving(t_kill + 0.6, 60)
         r = stop_after_loss(arr, keys, t_kill, (keys.scan, keys.odom))
-        t_back = time.monotonic()
-        resumed = wait_moving(t_back, 60)
         st = trainer_status(states)
         print(f"\nFAULT sim kill -9 under the planner (DWA, 10 Hz): last scan/odom {r['last_datum_before_kill']:.3f} s "
               f"before the kill; first zero cmd_vel {r['first_zero_after_datum']:.3f} s after it "
               f"({r['first_zero_after_kill']:.3f} s after the kill); moving commands while lost: "
-              f"{r['moved_while_lost']}; watchdog stops {st.get('stale_stops')}; "
-              f"moving again {time.monotonic() - t_back:.1f} s after the new sim (pid {new}) ran 2 s")
+              f"{r['moved_while_lost']}; watchdog stops {st.get('stale_stops')}; the new sim (pid {new}): first "
+              f"data {r['data_again_after_kill']:.2f} s after the kill, a moving command "
+              f"{r['moving_after_data_again']:.2f} s after it")
         assert r["first_zero_after_kill"] is not None, "the planner did not publish a zero after losing the sim"
         assert r["first_zero_after_datum"] <= 0.5, "the robot was still commanded to move 0.5 s after its last data"
         assert r["first_zero_after_kill"] <= 0.5
