@@ -219,7 +219,8 @@ class Bus:
         """``wait_s``: how long a client waits for its router (None: until it answers)."""
         conf = lambda w: make_config(connect, listen, mode, config_file, w)  # noqa: E731
         self.session = open_session(conf, connect, wait_s if mode == "client" else 0)
-        self._pubs: dict[tuple[str, bool], zenoh.Publisher] = {}
+        self._pubs: dict[tuple[str, bool, bool], zenoh.Publisher] = {}
+        self._pubs_lock = threading.Lock()
         self._subs: list = []
         self._inboxes: list[tuple[str, Inbox]] = []
         self._threads: list[threading.Thread] = []
@@ -231,15 +232,21 @@ class Bus:
         return cls(connect=connect_endpoints(args.connect), listen=args.listen, mode=args.mode,
                    config_file=getattr(args, "zenoh_config", None))
 
-    def put(self, key: str, payload: bytes, reliable: bool = False) -> None:
+    def put(self, key: str, payload: bytes, reliable: bool = False, urgent: bool = False) -> None:
         """Publish on ``key``. Streams (scan, odom, cmd_vel) drop a sample rather than queue behind a
         slow link (``CongestionControl.DROP``, express); ``reliable`` records that must not be lost
-        (episode events and records, status, evaluation results, weights) block instead."""
-        pub = self._pubs.get((key, reliable))
+        (episode events and records, status, evaluation results, weights) block instead; ``urgent``
+        commands from people (an e-stop, a goal) block too, unbatched, at Zenoh's real-time priority."""
+        kind = (key, reliable or urgent, urgent)
+        pub = self._pubs.get(kind)
         if pub is None:
-            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
-            pub = self._pubs[(key, reliable)] = self.session.declare_publisher(
-                key, express=not reliable, congestion_control=cc)
+            with self._pubs_lock:   # services publish from several threads
+                pub = self._pubs.get(kind)
+                if pub is None:
+                    cc = zenoh.CongestionControl.BLOCK if reliable or urgent else zenoh.CongestionControl.DROP
+                    prio = zenoh.Priority.REAL_TIME if urgent else zenoh.Priority.DATA
+                    pub = self._pubs[kind] = self.session.declare_publisher(
+                        key, express=urgent or not reliable, congestion_control=cc, priority=prio)
         pub.put(payload)
 
     def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False,

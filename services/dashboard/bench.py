@@ -20,7 +20,6 @@ import time
 import urllib.request
 from pathlib import Path
 
-import zenoh
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, TrainerKeys, run_router
@@ -75,11 +74,7 @@ def run(args) -> int:
             payloads = [_record(i, args.steps) for i in range(args.episodes)]
             with Bus(connect=[ep]) as bus:
                 time.sleep(0.5)
-                put = bus.put
-                if args.block:
-                    pub = bus.session.declare_publisher(TrainerKeys.episodes,
-                                                        congestion_control=zenoh.CongestionControl.BLOCK)
-                    put = lambda key, payload: pub.put(payload)  # noqa: E731
+                put = lambda key, payload: bus.put(key, payload, reliable=args.block)  # noqa: E731
                 t0 = time.perf_counter()
                 for i, p in enumerate(payloads):
                     put(TrainerKeys.episodes, p)

@@ -11,7 +11,6 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import zenoh
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
@@ -34,17 +33,6 @@ class Context:
     started: float = field(default_factory=time.time)
     _held: set = field(default_factory=set)
     _lock: threading.Lock = field(default_factory=threading.Lock)
-    _pubs: dict = field(default_factory=dict)
-
-    def put(self, key: str, payload: bytes, priority=zenoh.Priority.DATA) -> None:
-        """Publish an action: congestion control BLOCK (a stop or a goal is never dropped to make room,
-        unlike the bus's state topics), one publisher per key."""
-        with self._lock:
-            pub = self._pubs.get(key)
-            if pub is None:
-                pub = self._pubs[key] = self.bus.session.declare_publisher(
-                    key, congestion_control=zenoh.CongestionControl.BLOCK, priority=priority, express=True)
-        pub.put(payload)
 
     def known_robot(self, name: str) -> bool:
         if name in self.live.names():
@@ -54,14 +42,14 @@ class Context:
     def send_goal(self, robot: str, x: float, y: float, yaw: float, frame_id: str) -> tuple[str, dict]:
         key = RobotKeys(robot).goal
         g = msg.Goal(stamp=time.time(), x=x, y=y, yaw=yaw, frame_id=frame_id)
-        self.put(key, msg.encode_goal(g))
+        self.bus.put(key, msg.encode_goal(g), urgent=True)
         return key, {"x": x, "y": y, "yaw": yaw, "frame_id": frame_id, "stamp": g.stamp}
 
     def estop(self, robot: str, stop: bool) -> tuple[str, dict]:
         key = RobotKeys(robot).estop
         with self._lock:
             (self._held.add if stop else self._held.discard)(robot)
-        self.put(key, msg.pack({"stop": bool(stop)}), zenoh.Priority.REAL_TIME)
+        self.bus.put(key, msg.pack({"stop": bool(stop)}), urgent=True)
         self.live.set_estop(robot, stop)
         return key, {"stop": bool(stop)}
 
@@ -71,4 +59,4 @@ class Context:
             with self._lock:
                 held = list(self._held)
             for robot in held:
-                self.put(RobotKeys(robot).estop, msg.pack({"stop": True}), zenoh.Priority.REAL_TIME)
+                self.bus.put(RobotKeys(robot).estop, msg.pack({"stop": True}), urgent=True)
