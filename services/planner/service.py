@@ -8,8 +8,9 @@ only moves messages.
 - Real time: a command at the control rate, always (zeros with nothing to do, stale data, arrived).
   The age of scan and odom is measured on this machine's clock from their arrival. A watchdog thread
   sends the zero the moment the data goes stale, whatever the control loop is doing (a plugin may think
-  for tens of milliseconds): ``--stop-lead`` (20 ms) before the older of scan and odom turns 0.5 s old,
-  so that the stop is on the bus by then. It is not smoothed (an emergency stop, as the e-stop's), and
+  for tens of milliseconds): ``--stop-lead`` (50 ms) before the older of scan and odom turns 0.5 s old,
+  so that the stop is on the bus by then (this shared 2-core machine delays a thread by up to tens of
+  milliseconds now and then). It is not smoothed (an emergency stop, as the e-stop's), and
   a moving command computed from data that went stale meanwhile is sent as a zero.
 - ``--lockstep``: one command per new scan once a plan is known (a repeated scan, which the sim sends
   while it waits for a command, is answered again), ages on the sim's clock (the stamps).
@@ -41,7 +42,7 @@ from services.sim import global_planner
 STATE_PERIOD_S = 0.5          # planner/state at 2 Hz
 LOCKSTEP_REPEAT_S = 0.4       # answer a repeated scan (same stamp) after this much wall time
 MAX_GOAL_DISTANCE_M = 1000.0  # a bare goal farther than this is refused (a local planner's plan, not a road trip)
-STOP_LEAD_S = 0.02            # real time: the stale stop is sent this long before the data turns stale_after old
+STOP_LEAD_S = 0.05            # real time: the stale stop is sent this long before the data turns stale_after old
 
 
 def replan_around(plan_kind: str, pose, goal, points: np.ndarray, radius: float, margin: float = 0.15):
@@ -84,6 +85,7 @@ class PlannerNode:
         self.moving = False              # the last command sent was not a zero
         self.halted = False              # the watchdog sent a stop the core has not seen yet
         self.stale_stops = 0             # stops sent by the watchdog
+        self.stale_stop_late = 0.0       # how late the last one went out (s after its deadline)
         self.replan, self.replan_period = replan, replan_period
         self.scan = self.odom = None
         self.scan_rx = self.odom_rx = -math.inf      # monotonic arrival times
@@ -255,6 +257,7 @@ class PlannerNode:
                     self.cv.wait(min(delay, 0.5) if self.moving else 0.5)
                     continue
                 self.bus.put(self.keys.cmd_vel, zero)
+                self.stale_stop_late = time.monotonic() - self.stale_at
                 self.cmds += 1
                 self.stale_stops += 1
                 self.moving, self.halted = False, True
@@ -270,6 +273,7 @@ class PlannerNode:
             "dropped": dict(self.bus.dropped), "plugin_errors": c.plugin_errors, "last_error": c.last_error,
             "recoveries": c.recovery.count, "weights_loaded": self.weights_loaded,
             "weights_refused": self.weights_refused, "commands": self.cmds, "stale_stops": self.stale_stops,
+            "stale_stop_late_s": round(self.stale_stop_late, 4),
             "lockstep": self.lockstep, "replan": self.replan, "stamp": time.time()}))
 
     # ------------------------------------------------------------ loops
