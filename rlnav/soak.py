@@ -134,8 +134,9 @@ def run_soak(args) -> int:
     data = args.data or tempfile.mkdtemp(prefix="rlnav-soak-")
     port, http = free_port(), free_port()
     ep = f"tcp/127.0.0.1:{port}"
+    # training runs on for the whole soak (the default run ends after the config's 600 episodes)
     argv = rlnav_argv("up", "--listen", ep, "--port", str(http), "--workers", str(args.workers), "--data", data,
-                      *args.up_arg)
+                      "--episodes", "1000000", *args.up_arg)
     os.makedirs(data, exist_ok=True)
     up_log = os.path.join(data, "up.log")
     with open(up_log, "ab") as log:

@@ -24,6 +24,7 @@ def add_arguments(p) -> None:
     p.add_argument("--port", type=int, default=8000, help="dashboard port (on 127.0.0.1)")
     p.add_argument("--workers", type=int, default=2, help="lockstep sim workers feeding the trainer")
     p.add_argument("--agent", default="dqn", choices=("dqn", "qlearning"), help="agent to train")
+    p.add_argument("--episodes", type=int, default=None, help="training episodes (default: the config's)")
     p.add_argument("--pretrained", action="store_true",
                    help="start from the shipped model (drives well from the first minute)")
     p.add_argument("--no-train", action="store_true", help="no trainer or workers: the planner drives the model")
@@ -54,6 +55,8 @@ def run(args) -> int:
             targs = ["trainer", "--agent", args.agent, "--run-dir", os.path.join(args.data, "trainer"), *conn]
             if model:
                 targs += ["--init-model", model]
+            if args.episodes is not None:
+                targs += ["--episodes", str(args.episodes)]
             sup.start("trainer", rlnav_argv(*targs))
             for i in range(args.workers):
                 sup.start(f"worker{i}", rlnav_argv("worker", "--robot", f"worker{i}", "--seed", str(1000 * (i + 1)),
