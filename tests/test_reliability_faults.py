@@ -580,7 +580,9 @@ def test_router_restart_under_training_every_service_reconnects(up_factory):
         assert wait_for(lambda: trainer_status(status, 1).get("episodes", 0) >= 5, 120), "training never started"
         assert wait_for(lambda: cmds.drain(), 30), "the planner publishes nothing"
         before = {k: v for k, v in up.children().items() if k != "router"}
-        ep0 = trainer_status(status)["episodes"]
+        # the latest status before the kill; the trainer's 1 Hz status pauses while it runs a greedy
+        # evaluation (seconds on a loaded machine), so wait longer than one period
+        ep0 = trainer_status(status, 30)["episodes"]
         old = up.kill9("router")
         t0 = time.monotonic()
         up.wait_child("router", other_than=old)

@@ -122,7 +122,6 @@ class TrainerNode:
                  worker_timeout_s: float = 5.0, max_lag: int = 1000, say=print):
         self.bus, self.say = bus, say
         self.run = run
-        run.publish = self._publish
         self.cfg = run.cfg
         self.checkpoint_every = checkpoint_every
         self.weights_every_s = weights_every_s
@@ -136,12 +135,15 @@ class TrainerNode:
         self.dropped_batches = 0
         self.max_lag = max_lag
         self._accepting = True
+        run.publish = self._publish
 
     # ------------------------------------------------------------ outputs
 
     def _publish(self, kind: str, payload) -> None:
         if kind == "episode":
             self.bus.put(TrainerKeys.episodes, wire.encode_episode(payload), reliable=True)
+        if time.monotonic() - self._status_at >= 1.0:
+            self.publish_status()   # also between the runs of a greedy evaluation, which holds the loop
 
     def publish_weights(self) -> None:
         L = self.run.learner
