@@ -24,9 +24,19 @@ def open_bus(make: Callable[[], Bus], stop: threading.Event, what: str, log=prin
     return None
 
 
-class ToRlnav:
-    """The ROS -> rlnav half both bridges share: mapped messages onto the robot's rlnav keys.
-    The bridge provides ``bus``, ``keys``, ``core`` (a core.BridgeCore) and ``publish_status``."""
+class Bridge:
+    """What both bridges share. The ROS -> rlnav half maps ROS messages onto the robot's rlnav keys;
+    the rlnav -> ROS half turns the planner's commands and state into ROS and runs the watchdog.
+    A bridge provides ``bus``, ``keys``, ``core`` (a core.BridgeCore), ``lock``, ``name``,
+    ``send(v, w)`` (a velocity command to the robot), ``publish_status(change)`` (a goal-status change
+    to ROS, None for none) and ``extra_status()``."""
+
+    name = "?"
+
+    def extra_status(self) -> dict:
+        return {}
+
+    # ------------------------------------------------------------ ROS -> rlnav
 
     def on_scan(self, m) -> None:
         self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))
@@ -49,3 +59,34 @@ class ToRlnav:
             self.bus.put(self.keys.plan, msg.encode_path(path))
         if goal is not None:
             self.bus.put(self.keys.goal, msg.encode_goal(goal))
+
+    # ------------------------------------------------------------ rlnav -> ROS
+
+    def on_cmd(self, key, t: msg.Twist) -> None:
+        with self.lock:
+            v, w = self.core.command(t, time.monotonic())
+        self.send(v, w)
+
+    def on_planner_status(self, key, status: str) -> None:
+        with self.lock:
+            change = self.core.tracker.planner(status, time.monotonic())
+        self.publish_status(change)
+
+    def tick(self) -> None:
+        """Every period: plan and goal republished when due, the command watchdog, goal-status timeouts."""
+        now = time.monotonic()
+        with self.lock:
+            due = self.core.republish_due(now)
+            stop_robot = self.core.watchdog(now)
+            change = self.core.tracker.tick(now)
+            if due:
+                self.publish_plan_goal()
+        self.publish_status(change)
+        if stop_robot:
+            self.send(0.0, 0.0)
+
+    def status(self) -> dict:
+        with self.lock:
+            return {"bridge": self.name, "goal_status": self.core.tracker.state, "dropped": dict(self.core.dropped),
+                    "forwarded": dict(self.core.forwarded), "bus_dropped": dict(self.bus.dropped),
+                    "bus_overflow": self.bus.overflowed(), **self.extra_status()}

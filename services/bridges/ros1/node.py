@@ -30,7 +30,7 @@ from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
-from services.bridges.session import ToRlnav, open_bus
+from services.bridges.session import Bridge, open_bus
 from services.bridges.ros1.launcher import ARGS_ENV
 
 PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
@@ -63,7 +63,9 @@ class MasterWatch:
         return now != self.identity
 
 
-class Ros1Bridge(ToRlnav):
+class Ros1Bridge(Bridge):
+    name = "ros1"
+
     def __init__(self, args, bus: Bus):
         self.args, self.bus, self.keys = args, bus, RobotKeys(args.robot)
         self.core = core.BridgeCore(core.config_from_args(args))
@@ -94,46 +96,19 @@ class Ros1Bridge(ToRlnav):
                         rospy.logwarn(f"rlnav bridge: dropped {topic} message #{n}: {e}")
         return cb
 
-    # ROS -> rlnav: on_scan, on_odom, on_plan, on_goal, publish_plan_goal (session.ToRlnav)
+    # ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
 
     # ------------------------------------------------------------ rlnav -> ROS
 
     def send(self, v: float, w: float) -> None:
         self.cmd_pub.publish(RosTwist(linear=Vector3(v, 0.0, 0.0), angular=Vector3(0.0, 0.0, w)))
 
-    def on_cmd(self, key, t: msg.Twist) -> None:
-        with self.lock:
-            v, w = self.core.command(t, time.monotonic())
-        self.send(v, w)
-
     def publish_status(self, change: str | None) -> None:
         if change is not None:
             self.status_pub.publish(String(data=change))
 
-    def on_planner_status(self, key, status: str) -> None:
-        with self.lock:
-            change = self.core.tracker.planner(status, time.monotonic())
-        self.publish_status(change)
-
-    # ------------------------------------------------------------ loop
-
-    def tick(self) -> None:
-        now = time.monotonic()
-        with self.lock:
-            due = self.core.republish_due(now)
-            stop_robot = self.core.watchdog(now)
-            change = self.core.tracker.tick(now)
-        self.publish_status(change)
-        if due:
-            with self.lock:
-                self.publish_plan_goal()
-        if stop_robot:
-            self.send(0.0, 0.0)
-
-    def status(self) -> dict:
-        with self.lock:
-            return {"bridge": "ros1", "goal_status": self.core.tracker.state, "dropped": dict(self.core.dropped), "forwarded": dict(self.core.forwarded),
-                    "bus_dropped": dict(self.bus.dropped), "bus_overflow": self.bus.overflowed(), "master": rosgraph.get_master_uri()}
+    def extra_status(self) -> dict:
+        return {"master": rosgraph.get_master_uri()}
 
 
 def run(args) -> int:

@@ -19,14 +19,15 @@ from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
-from services.bridges.session import ToRlnav, open_bus
+from services.bridges.session import Bridge, open_bus
 from services.bridges.ros2 import wire
 
 PERIOD_S = 0.1
 
 
-class Ros2Bridge(ToRlnav):
+class Ros2Bridge(Bridge):
     """Both sides on Zenoh: ``bus`` carries the rlnav keys, ``ros`` the ROS 2 ones (often the same)."""
+    name = "ros2"
 
     def __init__(self, args, bus: Bus, ros: Bus):
         self.args, self.bus, self.ros, self.keys = args, bus, ros, RobotKeys(args.robot)
@@ -83,7 +84,7 @@ class Ros2Bridge(ToRlnav):
                         print(f"[rlnav] bridge ros2: dropped {topic} message #{n}: {e}", flush=True)
         return handle
 
-    # ROS -> rlnav: on_scan, on_odom, on_plan, on_goal, publish_plan_goal (session.ToRlnav)
+    # ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
 
     # ------------------------------------------------------------ rlnav -> ROS
 
@@ -111,40 +112,12 @@ class Ros2Bridge(ToRlnav):
     def send(self, v: float, w: float) -> None:
         self.put_ros(self.cmd_ep, self.twist_msg(v, w))
 
-    def on_cmd(self, key, t: msg.Twist) -> None:
-        with self.lock:
-            v, w = self.core.command(t, time.monotonic())
-        self.send(v, w)
-
     def publish_status(self, change: str | None) -> None:
         if change is not None:
             self.put_ros(self.status_ep, self.codec.types[wire.STRING](data=change))
 
-    def on_planner_status(self, key, status: str) -> None:
-        with self.lock:
-            change = self.core.tracker.planner(status, time.monotonic())
-        self.publish_status(change)
-
-    # ------------------------------------------------------------ loop
-
-    def tick(self) -> None:
-        now = time.monotonic()
-        with self.lock:
-            due = self.core.republish_due(now)
-            stop_robot = self.core.watchdog(now)
-            change = self.core.tracker.tick(now)
-            if due:
-                self.publish_plan_goal()
-        self.publish_status(change)
-        if stop_robot:
-            self.send(0.0, 0.0)
-
-    def status(self) -> dict:
-        with self.lock:
-            return {"bridge": "ros2", "layout": self.layout.name, "goal_status": self.core.tracker.state,
-                    "dropped": dict(self.core.dropped), "forwarded": dict(self.core.forwarded),
-                    "bus_dropped": dict(self.bus.dropped), "bus_overflow": self.bus.overflowed(), "inputs": self.input_keys,
-                    "cmd_key": self.layout.key(self.cmd_ep)}
+    def extra_status(self) -> dict:
+        return {"layout": self.layout.name, "inputs": self.input_keys, "cmd_key": self.layout.key(self.cmd_ep)}
 
     def close(self) -> None:
         for t in self.tokens:
