@@ -218,7 +218,7 @@ def send(bus: Bus, keys: list[str], count: int, seed: int = 0, rate: float | Non
     for _ in range(count):
         for k, fz in fuzzers.items():
             kind, payload = fz.payload()
-            bus.put(k, payload)
+            bus.put(k, payload, reliable=True)   # every payload reaches the subscriber: counts can be checked
             sent[k][kind] += 1
             n += 1
             if rate:
