@@ -134,7 +134,7 @@ def run_soak(args) -> int:
     data = args.data or tempfile.mkdtemp(prefix="rlnav-soak-")
     port, http = free_port(), free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    # training runs on for the whole soak (the default run ends after the config's 600 episodes)
+    # training runs on for the whole soak (the default run ends after the config's 1,200 episodes)
     argv = rlnav_argv("up", "--listen", ep, "--port", str(http), "--workers", str(args.workers), "--data", data,
                       "--episodes", "1000000", *args.up_arg)
     os.makedirs(data, exist_ok=True)

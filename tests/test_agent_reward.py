@@ -71,3 +71,13 @@ def test_actions_scale_onto_the_real_burger_keeping_curvature():
     assert len(ActionSet.named("fine")) == 15
     with pytest.raises(ValueError, match="unknown action set"):
         ActionSet.named("nope")
+
+
+def test_clearance_cost_is_linear_between_its_range_and_too_close():
+    cfg = RewardConfig(clearance_weight=0.1, clearance_range=0.5)
+    base = cfg.path_weight + cfg.angle_weight
+    assert reward(feats(min_range=0.6), 1.0, None, cfg)[0] == pytest.approx(base)
+    assert reward(feats(min_range=0.35), 1.0, None, cfg)[0] == pytest.approx(base - 0.05)
+    assert reward(feats(min_range=0.2), 1.0, None, cfg)[0] == pytest.approx(base - 0.1)
+    # off in the paper's reward
+    assert reward(feats(min_range=0.25), 1.0, None, C)[0] == pytest.approx(base)

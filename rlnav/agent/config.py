@@ -153,14 +153,25 @@ def paper() -> TrainConfig:
     return TrainConfig()
 
 
+# The default configuration's training stage: six scenario files taken in turn, episode by episode
+# (services/sim/gym_env.py load_stage): boxes near and far along a path of 6-15 m, boxes that move
+# toward, away from or across the path, two smaller boxes, start headings in [-1.2, 1.2] rad.
+MIXED_STAGE = "train_near+train_far+train_toward+train_away+train_cross+train_two"
+
+
 def default() -> TrainConfig:
     """Chosen from the measurements in docs/agents.md: Double DQN, 3-step returns, Huber loss, the goal's
-    distance and bearing in the state, unquantised values for the network, and training on train_stage2
-    directly; the paper's reward (the progress reward with a step cost and the stall end measured
-    slower: median 225 episodes to 90% over 3 seeds against 100)."""
-    return TrainConfig(double=True, n_step=3, huber=True,
-                       encoding=EncodingConfig(goal_features=True, quantise=False),
-                       curriculum=("train_stage2",))
+    distance and bearing and each sector's obstacle motion in the state, unquantised values for the
+    network; the fine action set (3 speeds x 5 turn rates); the paper's reward with a 4x path term
+    (path_weight 0.2) and a clearance cost (clearance_weight 0.1 below 0.5 m of range); trained on the
+    mixed stage ``MIXED_STAGE`` (train_stage2 alone never shows a moving box, a box far along the path or
+    a goal beyond 10 m: the earlier default, trained on it, got 25/30 of the paper's rows with 5
+    collisions). 1,200 episodes, a greedy evaluation every 50 (the mixed stage's runs are about three
+    times as long as train_stage2's)."""
+    return TrainConfig(double=True, n_step=3, huber=True, actions="fine", episodes=1200, eval_every=50,
+                       encoding=EncodingConfig(goal_features=True, motion_features=True, quantise=False),
+                       reward=RewardConfig(path_weight=0.2, clearance_weight=0.1),
+                       curriculum=(MIXED_STAGE,))
 
 
 PRESETS = {"paper": paper, "default": default}

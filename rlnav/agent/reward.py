@@ -9,8 +9,10 @@ positive/negative reward cases." It gives no magnitudes; ours are the fields of 
 Per step (not terminal):
     r = path_weight / (1 + d / path_scale) + angle_weight / (1 + |a| / angle_scale)
         + progress_weight * (metres gained along the path this step) - step_cost
-with ``d`` the distance to the path and ``a`` the angle to the lookahead point (unquantised). The
-paper's reward is the first two terms; ``progress_weight`` and ``step_cost`` are 0 in its config.
+        - clearance_weight * (clearance_range - m) / (clearance_range - too_close)   [only while m < clearance_range]
+with ``d`` the distance to the path, ``a`` the angle to the lookahead point (unquantised) and ``m`` the
+smallest lidar range. The paper's reward is the first two terms; ``progress_weight``, ``step_cost`` and
+``clearance_weight`` are 0 in its config.
 
 Ends (terminal, the value is the whole reward of that step):
 - the goal (the last one) reached: ``goal_reward``;
@@ -59,6 +61,8 @@ class RewardConfig:
     max_angle: float = 2.44         # rad (paper, Sect. 3)
     too_close: float = 0.2          # m of lidar range (Table 1's first band edge)
     stall_time: float = 0.0         # s without new progress along the path that ends a run (0: never)
+    clearance_weight: float = 0.0   # per-step cost at too_close, falling linearly to 0 at clearance_range (0 in the paper)
+    clearance_range: float = 0.5    # m of lidar range where the clearance cost starts
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -97,4 +101,6 @@ def reward(f: Features, prev_progress: float, world_outcome: str | None, cfg: Re
     r = (cfg.path_weight / (1.0 + f.path_distance / cfg.path_scale)
          + cfg.angle_weight / (1.0 + abs(f.angle) / cfg.angle_scale)
          + cfg.progress_weight * (f.progress - prev_progress) - cfg.step_cost)
+    if cfg.clearance_weight > 0 and f.min_range < cfg.clearance_range:
+        r -= cfg.clearance_weight * (cfg.clearance_range - f.min_range) / max(cfg.clearance_range - cfg.too_close, 1e-9)
     return float(r), False, (TIMEOUT if world_outcome == TIMEOUT else None)

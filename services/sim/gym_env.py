@@ -49,6 +49,17 @@ from rlnav.scenario import Scenario, load_scenario
 from services.sim.world import LidarConfig, Perturbation, World
 
 ENV_ID = "rlnav/Navigation-v0"
+STAGE_SEP = "+"
+
+
+def load_stage(name: str) -> list[Scenario]:
+    """A training stage: one scenario (a file or a shipped name), or several joined by ``+``
+    (``train_box_near+train_box_cross``): run ``seed`` of the stage is run ``seed`` of its scenario number
+    ``seed % n``, so consecutive episodes (and the evaluation's fixed seeds) take them in turn."""
+    parts = [p.strip() for p in str(name).split(STAGE_SEP) if p.strip()]
+    if not parts:
+        raise ValueError(f"empty stage {name!r}")
+    return [load_scenario(p) for p in parts]
 
 
 @dataclass
@@ -151,12 +162,15 @@ class NavCore:
 
     def __init__(self, config: EnvConfig | None = None, scenario: Scenario | None = None):
         self.cfg = cfg = config or EnvConfig()
-        self.scenario = scenario or load_scenario(cfg.scenario)
-        self.profile = get_profile(cfg.profile)
-        self.world = World(self.scenario, self.profile, cfg.lidar, dt=cfg.dt, perturbation=cfg.perturbation)
-        self.lidar = AnalyticLidar(self.world) if cfg.lidar_model == "analytic" else None
         if cfg.lidar_model not in ("analytic", "pybullet"):
             raise ValueError(f"lidar_model must be analytic or pybullet, got {cfg.lidar_model!r}")
+        self.profile = get_profile(cfg.profile)
+        self._worlds: dict[int, tuple] = {}
+        if scenario is not None:
+            self.stage_name, self.stage = scenario.name, [scenario]
+        else:
+            self.stage_name, self.stage = cfg.scenario, load_stage(cfg.scenario)
+        self._use(0)
         self.action_set = ActionSet.named(cfg.actions)
         self.encoder = Encoder(cfg.encoding, dt=cfg.dt)
         self.n_actions = len(self.action_set)
@@ -164,16 +178,35 @@ class NavCore:
         self.seed = 0
         self.record = True
 
+    def _use(self, i: int) -> None:
+        """Make the stage's scenario ``i`` (and its world, built on first use) the current one."""
+        if i not in self._worlds:
+            w = World(self.stage[i], self.profile, self.cfg.lidar, dt=self.cfg.dt, perturbation=self.cfg.perturbation)
+            self._worlds[i] = (w, AnalyticLidar(w) if self.cfg.lidar_model == "analytic" else None)
+        self.scenario = self.stage[i]
+        self.world, self.lidar = self._worlds[i]
+
     def set_scenario(self, scenario: Scenario) -> None:
         """Switch the world to another scenario (the curriculum's next stage)."""
-        self.world.close()
-        self.scenario = scenario
-        self.world = World(scenario, self.profile, self.cfg.lidar, dt=self.cfg.dt, perturbation=self.cfg.perturbation)
-        if self.lidar is not None:
-            self.lidar = AnalyticLidar(self.world)
+        self.close()
+        self._worlds = {}
+        self.stage_name, self.stage = scenario.name, [scenario]
+        self._use(0)
+
+    def set_stage(self, name: str) -> None:
+        """Switch to the stage ``name`` (a scenario, or several joined by ``+``); nothing if it is the
+        current one."""
+        if name == self.stage_name:
+            return
+        stage = load_stage(name)
+        self.close()
+        self._worlds = {}
+        self.stage_name, self.stage = name, stage
+        self._use(0)
 
     def close(self) -> None:
-        self.world.close()
+        for w, _ in self._worlds.values():
+            w.close()
 
     def _scan(self) -> Scan:
         return self.lidar.scan() if self.lidar is not None else self.world.scan()
@@ -186,6 +219,7 @@ class NavCore:
         return self.encoder.encode(self.pose, self.vel, self.scan, f), f
 
     def reset(self, seed: int) -> np.ndarray:
+        self._use(int(seed) % len(self.stage))        # a mixed stage: its scenarios in turn, by seed
         w = self.world
         w.reset(seed)
         self.seed = seed

@@ -5,7 +5,7 @@
 
 - ``efficiency``: for each configuration and agent, ``rlnav train`` in one process per seed, stopping
   once the greedy policy reaches ``target_success`` (90%) over ``eval_episodes`` (100) runs of the last
-  stage (train_stage2); the episodes and wall-clock seconds at that point, and their median over the
+  stage (train_stage2 for ``paper``, the mixed stage for ``default``); the episodes and wall-clock seconds at that point, and their median over the
   seeds (a run that never gets there within its budget counts as its budget, marked ``not reached``).
   The budget is 600 episodes for ``default`` and 1,200 for ``paper`` unless ``--episodes`` says.
 - ``sb3``: Stable-Baselines3's DQN with its default hyper-parameters on ``rlnav/Navigation-v0``

@@ -36,7 +36,6 @@ from rlnav.agent.qlearning import QTable
 from rlnav.agent.replay import NStep, PrioritizedReplay, ReplayBuffer
 from rlnav.profile import get_profile
 from rlnav.runtime import atomic_write
-from rlnav.scenario import load_scenario
 from services.sim.gym_env import EnvConfig, NavCore
 from services.sim.world import LidarConfig, Perturbation
 
@@ -85,8 +84,8 @@ class Actor:
         self.model_version = -1
 
     def set_scenario(self, name: str) -> None:
-        if name != self.env.scenario.name:
-            self.env.set_scenario(load_scenario(name))
+        """Run the stage ``name`` from now on (a scenario, or several joined by ``+``)."""
+        self.env.set_stage(name)
 
     def set_model(self, model: ModelFile, version: int = 0) -> None:
         """Act with ``model`` from now on; refuses (ModelError) one that does not fit this environment."""
