@@ -184,6 +184,7 @@ class Encoder:
         self._ab = seg
         self._L2 = np.einsum("ij,ij->i", seg, seg)
         self._seglen = np.sqrt(self._L2)
+        self._L2_div = np.where(self._L2 > 0, self._L2, 1.0)      # a zero-length segment divides by 1
         self._cum = np.concatenate([[0.0], np.cumsum(self._seglen)])
         self.goals = [tuple(map(float, g)) for g in goals] if goals is not None and len(goals) else [tuple(p[-1])]
         self.goal_index = 0
@@ -200,8 +201,9 @@ class Encoder:
         if len(self.plan) == 1:
             return math.hypot(x - self.plan[0, 0], y - self.plan[0, 1]), 0.0
         ap = np.array([x, y]) - self._a
-        t = np.clip(np.einsum("ij,ij->i", ap, self._ab) / np.where(self._L2 > 0, self._L2, 1.0), 0.0, 1.0)
-        d2 = np.einsum("ij,ij->i", ap - self._ab * t[:, None], ap - self._ab * t[:, None])
+        t = np.clip(np.einsum("ij,ij->i", ap, self._ab) / self._L2_div, 0.0, 1.0)
+        off = ap - self._ab * t[:, None]
+        d2 = np.einsum("ij,ij->i", off, off)
         i = int(np.argmin(d2))
         return math.sqrt(d2[i]), float(self._cum[i] + t[i] * self._seglen[i])
 

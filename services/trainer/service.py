@@ -1,7 +1,7 @@
 """``rlnav trainer``: the replay-buffer learner fed by simulator workers over Zenoh.
 
     rlnav router &
-    rlnav trainer --agent dqn --config default --episodes 600 --run-dir runs/trainer &
+    rlnav trainer --agent dqn --config default --episodes 1200 --run-dir runs/trainer &
     rlnav worker --robot w1 & rlnav worker --robot w2 &
 
 The trainer ingests the workers' transitions (``rlnav/trainer/transitions/*``; a malformed batch, a

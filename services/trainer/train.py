@@ -1,6 +1,6 @@
 """``rlnav train``: train an agent and write the best model found by the periodic greedy evaluation.
 
-    rlnav train --agent dqn --episodes 600 --out models/dqn_default.rlnav --seed 0 --config default
+    rlnav train --agent dqn --out models/dqn_default.rlnav --seed 3 --config default     # the shipped model
 
 One process (no Zenoh hop) by default: an :class:`~services.trainer.learning.Actor` feeds a
 :class:`~services.trainer.learning.Learner` step by step. ``--workers K`` runs the same learner as the
