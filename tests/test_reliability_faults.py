@@ -425,8 +425,9 @@ def test_planner_killed_the_base_stops_and_drives_again_when_it_returns(up_facto
 # ---------------------------------------------------------------- the trainer (its own processes: router, trainer, worker)
 
 
+# train_stage2's short runs: the disk tests' sizes (a 700 kB tmpfs, 300 kB freed) are set by its records
 TRAINER_QUICK = ["--agent", "dqn", "--episodes", "100000", "--threads", "1", "--checkpoint-every", "100",
-                 "--set", "learning_starts=200", "--set", "eval_every=100000"]
+                 "--set", "learning_starts=200", "--set", "eval_every=100000", "--set", "curriculum=train_stage2"]
 
 
 def jsonl_whole(path: Path) -> int:
