@@ -186,27 +186,20 @@ class NavCore:
         self.scenario = self.stage[i]
         self.world, self.lidar = self._worlds[i]
 
-    def set_scenario(self, scenario: Scenario) -> None:
-        """Switch the world to another scenario (the curriculum's next stage)."""
-        self.close()
-        self._worlds = {}
-        self.stage_name, self.stage = scenario.name, [scenario]
-        self._use(0)
-
     def set_stage(self, name: str) -> None:
-        """Switch to the stage ``name`` (a scenario, or several joined by ``+``); nothing if it is the
-        current one."""
+        """Switch to the stage ``name`` (a scenario, or several joined by ``+``: the curriculum's next
+        stage); nothing if it is the current one."""
         if name == self.stage_name:
             return
         stage = load_stage(name)
         self.close()
-        self._worlds = {}
         self.stage_name, self.stage = name, stage
         self._use(0)
 
     def close(self) -> None:
         for w, _ in self._worlds.values():
             w.close()
+        self._worlds = {}
 
     def _scan(self) -> Scan:
         return self.lidar.scan() if self.lidar is not None else self.world.scan()
