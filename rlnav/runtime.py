@@ -96,7 +96,8 @@ class LineLog:
         self.lost = 0
         self._fd: int | None = None
 
-    def append(self, line: str | bytes) -> None:
+    def append(self, line: str | bytes, write: bool = True) -> None:
+        """Add a line and write every pending one; ``write=False`` only keeps it for a later write."""
         b = line.encode() if isinstance(line, str) else line
         if not b.endswith(b"\n"):
             b += b"\n"
@@ -105,7 +106,8 @@ class LineLog:
         while self.pending_bytes > self.max_pending_bytes and len(self.pending) > 1:
             self.pending_bytes -= len(self.pending.pop(0))
             self.lost += 1
-        self.flush()
+        if write:
+            self.flush()
 
     def flush(self) -> None:
         """Write the lines not yet written, all of them or none."""

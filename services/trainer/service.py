@@ -50,7 +50,9 @@ class GuardedRunFiles(RunFiles):
 
     - episodes.jsonl: whole lines only (:class:`rlnav.runtime.LineLog`); records that could not be
       written are kept (8 MB at most, the oldest dropped and counted) and written first with the next one;
-    - the checkpoint: written atomically, so the last good one stays whole; tried again at the next one;
+    - the checkpoint: written atomically, so the last good one stays whole; tried again at the next one.
+      It has first claim on space that comes back: while it fails, records are only kept, and they
+      are written once it goes through (else the log's backlog can take the space it needs);
     - the best model (the greedy evaluation writes it): the previous one stays (``TrainerNode``)."""
 
     KINDS = {"checkpoint": "checkpoint", "episodes_log": "episode log", "best_model": "best model"}
@@ -78,11 +80,15 @@ class GuardedRunFiles(RunFiles):
             self.say(f"[rlnav] trainer: {path} written again ({self.failures[kind]} failed writes so far)", flush=True)
 
     def log(self, record: dict) -> None:
+        self.lines.append(json.dumps(record, separators=(",", ":")), write=False)
+        if "checkpoint" not in self.failing:    # while it fails, the checkpoint gets the space first
+            self._write_log("records kept in memory, written with the next episode")
+
+    def _write_log(self, then: str) -> None:
         try:
-            self.lines.append(json.dumps(record, separators=(",", ":")))
+            self.lines.flush()
         except OSError as e:
-            self.failed("episodes_log", self.log_path, e,
-                        f"{len(self.lines.pending)} records kept in memory, written with the next episode")
+            self.failed("episodes_log", self.log_path, e, f"{len(self.lines.pending)} {then}")
         else:
             self.recovered("episodes_log", self.log_path)
 
@@ -93,7 +99,9 @@ class GuardedRunFiles(RunFiles):
             self.failed("checkpoint", self.ckpt_path, e,
                         "the last good checkpoint is kept; training goes on in memory, the next checkpoint tries again")
         else:
-            self.recovered("checkpoint", self.ckpt_path)
+            if "checkpoint" in self.failing:    # the records held back for it go now
+                self.recovered("checkpoint", self.ckpt_path)
+                self._write_log("records kept in memory, written with the next episode")
 
     def unwritten(self) -> list[str]:
         """What a trainer stopping now would lose, in words (empty when every write went through)."""
@@ -105,12 +113,7 @@ class GuardedRunFiles(RunFiles):
         return out
 
     def close(self) -> None:
-        try:
-            self.lines.flush()
-        except OSError as e:
-            self.failed("episodes_log", self.log_path, e, f"{len(self.lines.pending)} records are lost")
-        else:
-            self.recovered("episodes_log", self.log_path)
+        self._write_log("records are lost")
         self.lines.close()
         super().close()
 
