@@ -79,11 +79,11 @@ def test_access_control_denies_puts_of_viewers_and_workers_on_cmd_vel(tls, tls_r
         cmds = sim.inbox(keys.cmd_vel, maxsize=64, keep_latest=False)
         scans = viewer.inbox(keys.scan, maxsize=64, keep_latest=False)
         time.sleep(0.5)
-        for i in range(5):
-            planner.put(keys.cmd_vel, b"planner%d" % i)
-            viewer.put(keys.cmd_vel, b"viewer%d" % i)
-            worker.put(keys.cmd_vel, b"worker%d" % i)
-            sim.put(keys.scan, b"scan%d" % i)
+        for i in range(5):        # reliable: the counts below are of every payload, on a loaded machine too
+            planner.put(keys.cmd_vel, b"planner%d" % i, reliable=True)
+            viewer.put(keys.cmd_vel, b"viewer%d" % i, reliable=True)
+            worker.put(keys.cmd_vel, b"worker%d" % i, reliable=True)
+            sim.put(keys.scan, b"scan%d" % i, reliable=True)
         time.sleep(1.0)
         assert [p for _, p in cmds.drain()] == [b"planner%d" % i for i in range(5)]
         assert [p for _, p in scans.drain()] == [b"scan%d" % i for i in range(5)]   # a viewer still reads
