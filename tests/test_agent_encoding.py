@@ -122,6 +122,30 @@ def test_motion_feature_sees_an_approaching_obstacle_not_our_own_motion():
     assert s[14] == pytest.approx(-0.3, abs=1e-6)
 
 
+@pytest.mark.parametrize("pose, offset, heading", [
+    ((2.0, 0.5, 0.0), 0.5, 0.0),                   # left of an eastward path, parallel to it
+    ((2.0, -0.7, 0.3), -0.7, 0.3),                 # right of it, turned toward it
+    ((2.0, 0.4, math.pi - 0.1), 0.4, math.pi - 0.1),  # left, driving back against it
+])
+def test_path_features_say_the_side_and_the_heading_along_the_path(pose, offset, heading):
+    enc = Encoder(EncodingConfig(path_features=True, quantise=False))
+    enc.reset(np.array([[0.0, 0.0], [10.0, 0.0]]))
+    s = enc.encode(pose, None, scan(np.full(360, np.inf)))
+    assert len(s) == enc.cfg.dim == 16 and enc.cfg.names()[-2:] == ["path_offset", "path_heading"]
+    assert s[1] == pytest.approx(abs(offset), abs=1e-6)        # the paper's distance stays unsigned
+    assert s[14] == pytest.approx(offset, abs=1e-6) and s[15] == pytest.approx(heading, abs=1e-6)
+
+
+def test_path_features_follow_the_segment_of_the_closest_point():
+    # an L-shaped path: east to (2, 0), then north; the robot is right of the northward leg, heading north
+    enc = Encoder(EncodingConfig(path_features=True))
+    enc.reset(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 4.0]]))
+    s = enc.encode((2.45, 2.0, math.pi / 2 + 0.2), None, scan(np.full(360, np.inf)))
+    assert s[14] == pytest.approx(-0.4) and s[15] == pytest.approx(0.35)   # quantised like the 14 values
+    idx = np.frombuffer(enc.key(s), dtype=np.int16)
+    assert idx[-2:].tolist() == [-2, 1]
+
+
 def test_q_table_key_is_the_bin_indices():
     enc = Encoder()
     enc.reset(np.array([[0.0, 0.0], [10.0, 0.0]]))

@@ -187,3 +187,35 @@ def test_bad_checkpoints_are_refused_and_nothing_is_half_loaded():
         fresh.restore(pack_checkpoint(body), "ckpt")
     after = fresh.dqn.q.named_numpy()
     assert all(np.array_equal(before[k], after[k]) for k in before) and fresh.updates == 0
+
+
+def test_the_kept_model_is_the_closest_to_the_path_among_the_near_best_successes(tmp_path):
+    from services.trainer.learning import RunFiles, TrainingRun
+    published = []
+    run = TrainingRun(preset("default").replace(select_margin=0.02), "t", RunFiles(tmp_path),
+                      publish=lambda kind, data: published.append(data), say=lambda *a: None)
+
+    def evaluated(episode, success, deviation):
+        run._keep_best({"success": success, "deviation": deviation, "episode": episode, "runs": 100,
+                        "data": f"model {episode}".encode()})
+        return run.files.out.read_bytes().decode(), run.learner.best["episode"]
+
+    assert evaluated(1, 0.90, 0.30) == ("model 1", 1)
+    assert evaluated(2, 0.91, 0.50) == ("model 1", 1)       # within 0.02 of the best success, and closer
+    assert evaluated(3, 0.93, None) == ("model 2", 2)       # 0.90 is out now: 2 is the closest left
+    assert evaluated(4, 0.93, 0.45) == ("model 4", 4)
+    assert evaluated(5, 0.92, 0.45) == ("model 4", 4)       # as close, less successful: never kept
+    assert [c["episode"] for c in run.candidates] == [4]
+    assert published == [b"model 1", b"model 2", b"model 4"]
+    # candidates survive a checkpoint
+    run.checkpoint()
+    again = TrainingRun(run.cfg, "t", run.files, say=lambda *a: None)
+    assert again.resume() and [c["episode"] for c in again.candidates] == [4]
+    run.close()
+    # without a margin only equal successes tie, and the closer one wins them
+    exact = TrainingRun(preset("paper"), "p", RunFiles(tmp_path / "p"), say=lambda *a: None)
+    exact._keep_best({"success": 0.9, "deviation": 0.2, "episode": 1, "runs": 100, "data": b"a"})
+    exact._keep_best({"success": 0.91, "deviation": 0.5, "episode": 2, "runs": 100, "data": b"b"})
+    exact._keep_best({"success": 0.91, "deviation": 0.4, "episode": 3, "runs": 100, "data": b"c"})
+    assert exact.files.out.read_bytes() == b"c"
+    exact.close()

@@ -81,3 +81,13 @@ def test_clearance_cost_is_linear_between_its_range_and_too_close():
     assert reward(feats(min_range=0.2), 1.0, None, cfg)[0] == pytest.approx(base - 0.1)
     # off in the paper's reward
     assert reward(feats(min_range=0.25), 1.0, None, C)[0] == pytest.approx(base)
+
+
+def test_area_term_costs_the_strip_swept_this_step():
+    cfg = RewardConfig(area_weight=2.0)
+    base, _, _ = reward(feats(d=0.5, progress=1.3), 1.0, None, RewardConfig())
+    got, terminal, _ = reward(feats(d=0.5, progress=1.3), 1.0, None, cfg)
+    assert not terminal and got == pytest.approx(base - 2.0 * 0.5 * 0.3)
+    # on the path, or not getting farther along it, sweeps nothing
+    assert reward(feats(d=0.0, progress=1.3), 1.0, None, cfg)[0] == pytest.approx(reward(feats(d=0.0, progress=1.3), 1.0, None, RewardConfig())[0])
+    assert reward(feats(d=0.5, progress=0.9), 1.0, None, cfg)[0] == pytest.approx(reward(feats(d=0.5, progress=0.9), 1.0, None, RewardConfig())[0])

@@ -118,6 +118,9 @@ class TrainConfig:
     """greedy runs of the full evaluation (done when the screening reaches target_success)"""
     target_success: float = 0.9
     """the greedy success rate that counts as solved"""
+    select_margin: float = 0.0
+    """greedy success within this of the best evaluation's counts as a tie, which the smaller mean
+    deviation from the path breaks (Table 3's area per metre; 0: only equal successes tie)"""
     stop_at_target: bool = False
     """end training once the full evaluation reaches target_success"""
     eval_seed: int = 1_000_000
@@ -161,16 +164,20 @@ MIXED_STAGE = "train_near+train_far+train_toward+train_away+train_cross+train_tw
 
 def default() -> TrainConfig:
     """Chosen from the measurements in docs/agents.md: Double DQN, 3-step returns, Huber loss, the goal's
-    distance and bearing and each sector's obstacle motion in the state, unquantised values for the
-    network; the fine action set (3 speeds x 5 turn rates); the paper's reward with a 4x path term
-    (path_weight 0.2) and a clearance cost (clearance_weight 0.1 below 0.5 m of range); trained on the
+    distance and bearing, each sector's obstacle motion and the signed path offset and heading in the
+    state, unquantised values for the network; the fine action set (3 speeds x 5 turn rates); the
+    paper's reward with a 4x path term (path_weight 0.2), a clearance cost (clearance_weight 0.1 below
+    0.5 m of range) and the area cost (area_weight 1: Table 3's metric, swept per step); trained on the
     mixed stage ``MIXED_STAGE`` (train_stage2 alone never shows a moving box, a box far along the path or
     a goal beyond 10 m: the earlier default, trained on it, got 25/30 of the paper's rows with 5
     collisions). 1,200 episodes, a greedy evaluation every 50 (the mixed stage's runs are about three
-    times as long as train_stage2's)."""
+    times as long as train_stage2's); the kept model is the closest to the path among the evaluations
+    within 2 points of the best success (one standard error of a success near 98% on 100 runs)."""
     return TrainConfig(double=True, n_step=3, huber=True, actions="fine", episodes=1200, eval_every=50,
-                       encoding=EncodingConfig(goal_features=True, motion_features=True, quantise=False),
-                       reward=RewardConfig(path_weight=0.2, clearance_weight=0.1),
+                       select_margin=0.02,
+                       encoding=EncodingConfig(goal_features=True, motion_features=True, path_features=True,
+                                               quantise=False),
+                       reward=RewardConfig(path_weight=0.2, clearance_weight=0.1, area_weight=1.0),
                        curriculum=(MIXED_STAGE,))
 
 

@@ -24,6 +24,11 @@ Optional extras (the paper's future work and its scenario-1a failure, all off in
   sector's (unquantised) minimum range over one control period plus what the robot's own motion
   explains (a static point at bearing phi closes at ``v * cos(phi)``), at 0.1 m/s resolution, clipped
   at +-1 m/s; positive = moving away.
+- ``path_features``: the signed distance to the path (m, positive when the path lies to the robot's
+  right, i.e. the robot is left of it, REP-103) and the heading relative to the path's direction at the
+  closest point (rad), after the motion features; unquantised they resolve what the unsigned distance
+  and the lookahead angle leave open (which side of the path the robot is on, and how steeply it is
+  closing on it), which a smooth merge back onto the path needs.
 
 The encoder is numpy only (a robot runs it without torch). :meth:`Encoder.encode` returns the
 physical, quantised values (radians, metres, m/s); networks multiply them by :attr:`Encoder.scale`
@@ -70,13 +75,15 @@ class EncodingConfig:
     quantise: bool = True                # False: the same values unquantised (an option for DQN)
     goal_features: bool = False          # + goal distance and bearing
     motion_features: bool = False        # + per-sector obstacle radial speed
+    path_features: bool = False          # + signed path offset and heading relative to the path
     goal_distance_max: float = 10.0      # m, clip of the goal distance feature
     motion_resolution: float = 0.1       # m/s
     motion_max: float = 1.0              # m/s, clip of the motion feature
 
     @property
     def dim(self) -> int:
-        return 2 + self.sectors + (2 if self.goal_features else 0) + (self.sectors if self.motion_features else 0)
+        return 2 + self.sectors + (2 if self.goal_features else 0) + (self.sectors if self.motion_features else 0) \
+            + (2 if self.path_features else 0)
 
     def names(self) -> list[str]:
         n = ["angle", "path_distance"] + [f"sector_{k}" for k in range(self.sectors)]
@@ -84,6 +91,8 @@ class EncodingConfig:
             n += ["goal_distance", "goal_bearing"]
         if self.motion_features:
             n += [f"motion_{k}" for k in range(self.sectors)]
+        if self.path_features:
+            n += ["path_offset", "path_heading"]
         return n
 
     def to_dict(self) -> dict:
@@ -149,6 +158,8 @@ class Features:
     goal_bearing: float          # rad
     progress: float              # m, arc length of the closest path point
     path_length: float           # m
+    path_offset: float = 0.0     # m, signed path_distance: + when the robot is left of the path
+    path_heading: float = 0.0    # rad, heading minus the path's direction at the closest point
 
 
 class Encoder:
@@ -164,6 +175,8 @@ class Encoder:
             scale += [1.0 / c.goal_distance_max, 1.0 / math.pi]
         if c.motion_features:
             scale += [1.0 / c.motion_max] * c.sectors
+        if c.path_features:
+            scale += [1.0 / c.max_path_distance, 1.0 / math.pi]
         self.scale = np.asarray(scale, dtype=np.float32)
         self._sector_cache: tuple | None = None
         self.plan = np.zeros((1, 2))
@@ -195,17 +208,29 @@ class Encoder:
     def goal(self) -> tuple[float, float]:
         return self.goals[min(self.goal_index, len(self.goals) - 1)]
 
-    def _closest(self, x: float, y: float) -> tuple[float, float]:
-        """(distance to the path, arc length of the closest point): rlnav.geometry.closest_point_on_path
-        with the plan's segments computed once per plan, not per step (half the time on the hot path)."""
+    def _closest(self, x: float, y: float) -> tuple[float, float, int]:
+        """(distance to the path, arc length of the closest point, its segment): rlnav.geometry's
+        closest_point_on_path with the plan's segments computed once per plan, not per step (half the
+        time on the hot path). A one-point plan has segment -1."""
         if len(self.plan) == 1:
-            return math.hypot(x - self.plan[0, 0], y - self.plan[0, 1]), 0.0
+            return math.hypot(x - self.plan[0, 0], y - self.plan[0, 1]), 0.0, -1
         ap = np.array([x, y]) - self._a
         t = np.clip(np.einsum("ij,ij->i", ap, self._ab) / self._L2_div, 0.0, 1.0)
         off = ap - self._ab * t[:, None]
         d2 = np.einsum("ij,ij->i", off, off)
         i = int(np.argmin(d2))
-        return math.sqrt(d2[i]), float(self._cum[i] + t[i] * self._seglen[i])
+        return math.sqrt(d2[i]), float(self._cum[i] + t[i] * self._seglen[i]), i
+
+    def _signed(self, x: float, y: float, yaw: float, d: float, i: int) -> tuple[float, float]:
+        """(path_offset, path_heading) at segment ``i``: the side from the cross product with the
+        segment's direction (the path's last direction for a zero-length segment or a one-point plan:
+        heading 0 and the unsigned distance)."""
+        if i < 0 or self._L2[i] <= 0:
+            return d, 0.0
+        ax, ay = self._a[i]
+        bx, by = self._ab[i]
+        side = bx * (y - ay) - by * (x - ax)
+        return (d if side >= 0 else -d), wrap_angle(yaw - math.atan2(by, bx))
 
     def _at(self, s: float) -> tuple[float, float]:
         if len(self.plan) == 1:
@@ -247,7 +272,8 @@ class Encoder:
         while self.goal_index < len(self.goals) - 1 and \
                 math.hypot(x - self.goal[0], y - self.goal[1]) <= self.goal_tolerance:
             self.goal_index += 1
-        d, s = self._closest(x, y)
+        d, s, i = self._closest(x, y)
+        off, head = self._signed(x, y, yaw, d, i) if c.path_features else (0.0, 0.0)
         lx, ly = self._at(s + c.lookahead)
         if math.hypot(lx - x, ly - y) > 1e-9:
             angle = wrap_angle(math.atan2(ly - y, lx - x) - yaw)
@@ -258,7 +284,8 @@ class Encoder:
         gd = math.hypot(gx - x, gy - y)
         gb = wrap_angle(math.atan2(gy - y, gx - x) - yaw) if gd > 1e-9 else 0.0
         return Features(angle=angle, path_distance=d, min_range=float(sec.min()), sector_min=sec,
-                        goal_distance=gd, goal_bearing=gb, progress=s, path_length=float(self._cum[-1]))
+                        goal_distance=gd, goal_bearing=gb, progress=s, path_length=float(self._cum[-1]),
+                        path_offset=off, path_heading=head)
 
     def encode(self, pose, vel, scan, features: Features | None = None) -> np.ndarray:
         """The state vector (float32, physical units, quantised unless configured otherwise)."""
@@ -290,6 +317,11 @@ class Encoder:
             m = np.clip(m, -c.motion_max, c.motion_max)
             out[i:i + c.sectors] = np.round(m / c.motion_resolution) * c.motion_resolution if q else m
             self._prev_sector = f.sector_min.copy()
+            i += c.sectors
+        if c.path_features:
+            off = max(-c.max_path_distance, min(c.max_path_distance, f.path_offset))
+            out[i] = math.copysign(quantise_step(abs(off), c.distance_resolution), off) if q else off
+            out[i + 1] = quantise_angle(f.path_heading, c.angle_resolution) if q else f.path_heading
         return out
 
     def key(self, state: np.ndarray) -> bytes:
@@ -305,7 +337,11 @@ class Encoder:
             idx[i + 1] = round(float(state[i + 1]) / c.angle_resolution)
             i += 2
         if c.motion_features:
-            idx[i:] = np.round(state[i:] / c.motion_resolution)
+            idx[i:i + c.sectors] = np.round(state[i:i + c.sectors] / c.motion_resolution)
+            i += c.sectors
+        if c.path_features:
+            idx[i] = round(float(state[i]) / c.distance_resolution)
+            idx[i + 1] = round(float(state[i + 1]) / c.angle_resolution)
         return idx.tobytes()
 
 

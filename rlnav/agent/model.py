@@ -283,7 +283,7 @@ class ModelFile:
                  f"state       {e.dim} values: {', '.join(e.names())}",
                  f"encoding    lookahead {e.lookahead} m, angle {e.angle_resolution} rad, path distance "
                  f"{e.distance_resolution} m, {e.sectors} sectors to {e.range_max} m (Table 1), "
-                 f"quantise={e.quantise}, goal={e.goal_features}, motion={e.motion_features}",
+                 f"quantise={e.quantise}, goal={e.goal_features}, motion={e.motion_features}, path={e.path_features}",
                  f"actions     {a.name}: " + ", ".join(f"({v:g} m/s, {w:g} rad/s)" for v, w in a.table),
                  f"profile     {self.profile.name} (max {self.profile.max_v} m/s, {self.profile.max_w} rad/s)",
                  f"period      {self.dt} s"]

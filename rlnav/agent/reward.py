@@ -10,9 +10,12 @@ Per step (not terminal):
     r = path_weight / (1 + d / path_scale) + angle_weight / (1 + |a| / angle_scale)
         + progress_weight * (metres gained along the path this step) - step_cost
         - clearance_weight * (clearance_range - m) / (clearance_range - too_close)   [only while m < clearance_range]
+        - area_weight * d * (metres gained along the path this step, if any)
 with ``d`` the distance to the path, ``a`` the angle to the lookahead point (unquantised) and ``m`` the
 smallest lidar range. The paper's reward is the first two terms; ``progress_weight``, ``step_cost`` and
-``clearance_weight`` are 0 in its config.
+``clearance_weight`` are 0 in its config. The last term is the area of Table 3's metric swept this step
+(the strip between the path and the robot over the metres gained along it): the paper's path term pays
+per step, so it costs a wide detour by the time it takes, not by the area it sweeps.
 
 Ends (terminal, the value is the whole reward of that step):
 - the goal (the last one) reached: ``goal_reward``;
@@ -63,6 +66,7 @@ class RewardConfig:
     stall_time: float = 0.0         # s without new progress along the path that ends a run (0: never)
     clearance_weight: float = 0.0   # per-step cost at too_close, falling linearly to 0 at clearance_range (0 in the paper)
     clearance_range: float = 0.5    # m of lidar range where the clearance cost starts
+    area_weight: float = 0.0        # per m² swept between the path and the robot (0 in the paper)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -103,4 +107,6 @@ def reward(f: Features, prev_progress: float, world_outcome: str | None, cfg: Re
          + cfg.progress_weight * (f.progress - prev_progress) - cfg.step_cost)
     if cfg.clearance_weight > 0 and f.min_range < cfg.clearance_range:
         r -= cfg.clearance_weight * (cfg.clearance_range - f.min_range) / max(cfg.clearance_range - cfg.too_close, 1e-9)
+    if cfg.area_weight > 0:
+        r -= cfg.area_weight * f.path_distance * max(f.progress - prev_progress, 0.0)
     return float(r), False, (TIMEOUT if world_outcome == TIMEOUT else None)

@@ -34,6 +34,7 @@ from rlnav.agent.model import ModelError, ModelFile, NetworkSpec, NumpyQNet, cod
 from rlnav.agent.policy import LearnedPolicy
 from rlnav.agent.qlearning import QTable
 from rlnav.agent.replay import NStep, PrioritizedReplay, ReplayBuffer
+from rlnav.geometry import area_between_paths, path_length
 from rlnav.profile import get_profile
 from rlnav.runtime import atomic_write
 from services.sim.gym_env import EnvConfig, NavCore
@@ -60,6 +61,13 @@ def epsilon_at(cfg: TrainConfig, episode: int) -> float:
 
 
 # ---------------------------------------------------------------- actor
+
+
+def path_deviation(env: NavCore) -> float:
+    """The run's area between the planned and the executed path (Table 3's metric) over the plan's
+    length: the mean distance from the path in metres, comparable between runs of different lengths."""
+    plan = env.world.plan
+    return area_between_paths(plan, [p[1:3] for p in env.trajectory]) / max(path_length(plan), 1e-9)
 
 
 def episode_record(env: NavCore, robot: str, epsilon: float) -> dict:
@@ -437,7 +445,7 @@ class Evaluator:
         driver = "planner" if self.through_planner and not as_trained else "policy"
         reset, command = self._driver(model, env, driver == "planner")
         outcomes: collections.Counter = collections.Counter()
-        times = []
+        times, deviations = [], []
         for i in range(runs):
             seed = self.cfg.eval_seed + i
             env.reset(seed)
@@ -450,11 +458,13 @@ class Evaluator:
             outcomes[env.outcome] += 1
             if env.outcome == "reached":
                 times.append(env.world.t)
+                deviations.append(path_deviation(env))
             if on_episode is not None:
                 on_episode(episode_record(env, "eval", 0.0))
         return {"scenario": scenario, "runs": runs, "success": outcomes["reached"] / max(1, runs),
-                "mean_time_s": round(float(np.mean(times)), 2) if times else None, "outcomes": dict(outcomes),
-                "driver": driver}
+                "mean_time_s": round(float(np.mean(times)), 2) if times else None,
+                "mean_deviation_m": round(float(np.mean(deviations)), 4) if deviations else None,
+                "outcomes": dict(outcomes), "driver": driver}
 
     def close(self) -> None:
         for e in self.envs.values():
@@ -511,6 +521,7 @@ class TrainingRun:
         self.learner = Learner(cfg, run_id)
         self.evaluator = Evaluator(cfg)
         self.evals: list[dict] = []
+        self.candidates: list[dict] = []     # evaluated models that may still be kept (_keep_best)
         self.solved: dict | None = None     # the first full evaluation at or above target_success
         self.eval_runs = 0                   # greedy evaluation runs so far (their own numbering)
         self.t0 = time.perf_counter()
@@ -563,21 +574,37 @@ class TrainingRun:
             ev = self.evaluator.evaluate(model, scen, c.eval_episodes, on_episode=self._eval_record)
         ev.update(episode=L.episodes, updates=L.updates, wall_s=round(self.wall(), 2))
         self.evals.append(ev)
-        score = (ev["success"], -(ev["mean_time_s"] or 1e9))     # then the faster
-        best = L.best.get("score")
-        if best is None or score > tuple(best):
-            model.metrics = {"greedy_success": ev["success"], "eval_runs": ev["runs"], "eval_scenario": scen,
-                             "eval_seed": c.eval_seed, "episodes": L.episodes, "updates": L.updates,
-                             "wall_s": round(self.wall(), 1), "mean_time_s": ev["mean_time_s"],
-                             "driver": ev["driver"]}
-            data = model.to_bytes()
-            atomic_write(self.files.out, data)
-            L.best = {"score": list(score), "episode": L.episodes, "success": ev["success"], "runs": ev["runs"]}
-            self.publish("model", data)
+        model.metrics = {"greedy_success": ev["success"], "eval_runs": ev["runs"], "eval_scenario": scen,
+                         "eval_seed": c.eval_seed, "episodes": L.episodes, "updates": L.updates,
+                         "wall_s": round(self.wall(), 1), "mean_time_s": ev["mean_time_s"],
+                         "mean_deviation_m": ev["mean_deviation_m"], "driver": ev["driver"]}
+        self._keep_best({"success": ev["success"], "deviation": ev["mean_deviation_m"], "episode": L.episodes,
+                         "runs": ev["runs"], "data": model.to_bytes()})
         if self.solved is None and ev["runs"] >= c.eval_episodes and ev["success"] >= c.target_success:
             self.solved = {"episode": L.episodes, "wall_s": round(self.wall(), 2), "success": ev["success"],
                            "cpu_s": round(time.process_time() - self.cpu0, 1)}
         return ev
+
+    def _keep_best(self, cand: dict) -> None:
+        """The kept model: the highest greedy success, and among the evaluations within ``select_margin``
+        of it the one closest to the path (the lowest mean deviation: Table 3's area per metre of
+        plan). The candidates within the margin keep their model bytes, so a later, higher success that
+        pushes the kept one out hands over to the closest of those left, not just to itself."""
+        def order(x):       # the pick's order: the closest, then the more successful, then the earlier
+            return (math.inf if x["deviation"] is None else x["deviation"], -x["success"], x["episode"])
+        self.candidates.append(cand)
+        top = max(x["success"] for x in self.candidates)
+        alive = [x for x in self.candidates if x["success"] >= top - self.cfg.select_margin - 1e-9]
+        # one that another matches in success and beats in the order can never be picked again
+        self.candidates = [x for x in alive if not any(y is not x and y["success"] >= x["success"]
+                                                       and order(y) < order(x) for y in alive)]
+        pick = min(self.candidates, key=order)
+        if self.learner.best.get("episode") == pick["episode"]:
+            return
+        atomic_write(self.files.out, pick["data"])
+        self.learner.best = {"episode": pick["episode"], "success": pick["success"], "runs": pick["runs"],
+                             "deviation_m": pick["deviation"]}
+        self.publish("model", pick["data"])
 
     def _eval_record(self, rec: dict) -> None:
         """A greedy evaluation run: its own numbering under ``<run_id>:eval`` (the training episode it
@@ -599,7 +626,8 @@ class TrainingRun:
 
     def checkpoint(self, with_buffer: bool = False) -> None:
         self.files.save_checkpoint(self.learner.checkpoint(
-            extra={"wall_s": self.wall(), "evals": self.evals[-50:], "solved": self.solved, "eval_runs": self.eval_runs},
+            extra={"wall_s": self.wall(), "evals": self.evals[-50:], "solved": self.solved, "eval_runs": self.eval_runs,
+                   "candidates": self.candidates},
             with_buffer=with_buffer))
 
     def resume(self) -> bool:
@@ -612,6 +640,7 @@ class TrainingRun:
         self.evals = list(extra.get("evals", []))
         self.solved = extra.get("solved")
         self.eval_runs = int(extra.get("eval_runs", 0))
+        self.candidates = list(extra.get("candidates", []))
         self.run_id = self.learner.run_id
         return True
 
