@@ -28,7 +28,7 @@ def test_schemathesis_finds_no_server_error(router, procs, tmp_path):
             bus.put(TrainerKeys.episodes, m.pack({"run_id": "s-run", "episode": i, "scenario": "scn1b", "seed": i,
                                                   "reward": float(i), "length": 1, "outcome": "reached",
                                                   "time_s": 0.1, "stamp": 1.0, "trajectory": [[0, 0, 0, 0]],
-                                                  "rewards": [1.0]}))
+                                                  "rewards": [1.0]}), reliable=True)
         bus.put(RobotKeys("robot0").odom, m.encode_odom(m.Odom(stamp=1.0, x=0.0, y=0.0, yaw=0.0)))
         time.sleep(1.0)
     assert httpx.get(f"{base}/api/runs/s-run/episodes").json()["total"] == 5
