@@ -54,6 +54,13 @@ def test_rlnav_eval_end_to_end_writes_the_contract_json(tmp_path):
     assert "short_test" in p.stdout and "2/2" in p.stdout          # the printed Table-3 row
     # the goals differ between the two seeds (drawn per run)
     assert res["runs"][0]["goals"] != res["runs"][1]["goals"]
+    # a run drives the same whether it follows another run or comes first (seed 4 alone)
+    alone = tmp_path / "alone.json"
+    p = subprocess.run([sys.executable, "-m", "rlnav.cli", "eval", "--scenario", str(scn), "--planner", "dwa",
+                        "--runs", "1", "--seed", "4", "--json", str(alone)], cwd=REPO, capture_output=True,
+                       text=True, timeout=150)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert json.loads(alone.read_text())["runs"][0]["trajectory"] == res["runs"][1]["trajectory"]
 
 
 def test_rlnav_eval_refuses_a_bad_scenario(tmp_path):

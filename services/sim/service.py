@@ -150,7 +150,11 @@ class SimNode:
         self.clock += w.t - dt_before
         self.steps += 1
         self.recorder.sample()
-        self.publish_state()
+        if w.outcome is None or not self.lockstep:
+            # in lockstep the next run's first state answers this cmd_vel: a scan of the ended run
+            # would be answered too, and that command would move the next run's robot (runs after the
+            # first would then start one period late, unlike the same seed run alone)
+            self.publish_state()
         if info.goal_reached and w.outcome is None:
             self.publish_plan_goal()
         if w.outcome is not None:
