@@ -20,7 +20,7 @@ from rlnav import messages as m
 from rlnav.bus import Bus, RobotKeys, TrainerKeys
 from rlnav.geometry import wrap_angle
 from rlnav.scenario import load_scenario
-from services.sim.world import LidarConfig, World
+from rlnav.sim.world import LidarConfig, World
 
 
 def start_dashboard(procs, router: str, data_dir: Path, port: int | None = None, env=None):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import services.sim.gym_env  # noqa: F401  (registers rlnav/Navigation-v0)
-from services.sim.gym_env import ENV_ID, EnvConfig, NavCore, box_ranges
+import rlnav.sim.env  # noqa: F401  (registers rlnav/Navigation-v0)
+from rlnav.sim.env import ENV_ID, EnvConfig, NavCore, box_ranges
 
 
 def test_registered_env_passes_gymnasium_check_env():

@@ -11,8 +11,8 @@ from rlnav.agent.encoding import EncodingConfig
 from rlnav.agent.model import ModelFile, NetworkSpec
 from rlnav.messages import Scan
 from rlnav.profile import PROFILES
-from services.planner import core as core_mod
-from services.planner.core import CoreParams, LocalPlanner, PlannerCore, safety_limit
+from rlnav.control import core as core_mod
+from rlnav.control.core import CoreParams, LocalPlanner, PlannerCore, safety_limit
 
 P = PROFILES["burger_sim"]
 PLAN = np.column_stack([np.linspace(0, 6, 31), np.zeros(31)])

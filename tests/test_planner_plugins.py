@@ -7,9 +7,9 @@ import pytest
 
 from rlnav.profile import PROFILES
 from rlnav.scenario import parse_scenario
-from services.planner.core import PlannerCore
-from services.planner.inproc import drive
-from services.sim.world import World
+from rlnav.control.core import PlannerCore
+from rlnav.control.drive import drive
+from rlnav.sim.world import World
 
 REPO = Path(__file__).resolve().parents[1]
 FREE = {"name": "free_straight", "world": {"bounds": [[-6, -6], [14, 6]]}, "robot": {"start": [-3.9, 0.0, 0.0]},

@@ -114,14 +114,14 @@ def test_planner_stops_within_half_a_second_of_losing_the_bridge_and_resumes(pro
 
 class Ros2Robot:
     """The ROS 2 robot's side, played by this test as tests/test_bridge_ros2.py plays it, here driving:
-    scn1b's PyBullet world (services.sim.world.World) stepped every 0.1 s in real time with the commands
+    scn1b's PyBullet world (rlnav.sim.world.World) stepped every 0.1 s in real time with the commands
     that come back on /cmd_vel (zeros after 0.5 s without one, like a motor watchdog), /scan and /odom
     out as CDR on zenoh-bridge-ros2dds's keys, the global plan on /plan every second (Nav2's names)."""
 
     def __init__(self, bus: Bus):
         from rlnav.profile import get_profile
         from rlnav.scenario import load_scenario
-        from services.sim.world import LidarConfig, World
+        from rlnav.sim.world import LidarConfig, World
         from test_bridge_ros2 import CODEC, RosSide, wire
         self.codec, self.wire = CODEC, wire
         self.world = World(load_scenario("scn1b"), get_profile("burger_sim"), LidarConfig(), dt=0.1)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from rlnav.scenario import Motion, MovingBox, parse_scenario
-from services.sim import global_planner
-from services.sim.world import COLLISION, OUT_OF_BOUNDS, REACHED, TIMEOUT, LidarConfig, World
+from rlnav import global_planner
+from rlnav.sim.world import COLLISION, OUT_OF_BOUNDS, REACHED, TIMEOUT, LidarConfig, World
 
 
 def scenario(obstacles=(), goals=((10.0, 0.0),), start=(0.0, 0.0, 0.0), walls=(), time_limit=60.0,

@@ -50,7 +50,7 @@ class TrainConfig:
     """episodes between two greedy checks of a stage that is not the last"""
     stage_eval_runs: int = 5
     """greedy runs per stage check"""
-    # sim-to-real randomisation (services/sim/world.py LidarConfig and Perturbation)
+    # sim-to-real randomisation (rlnav/sim/world.py LidarConfig and Perturbation)
     lidar_noise: float = 0.0
     """lidar range noise std (m) while training"""
     lidar_dropout: float = 0.0
@@ -157,7 +157,7 @@ def paper() -> TrainConfig:
 
 
 # The default configuration's training stage: six scenario files taken in turn, episode by episode
-# (services/sim/gym_env.py load_stage): boxes near and far along a path of 6-15 m, boxes that move
+# (rlnav/sim/env.py load_stage): boxes near and far along a path of 6-15 m, boxes that move
 # toward, away from or across the path, two smaller boxes, start headings in [-1.2, 1.2] rad.
 MIXED_STAGE = "train_near+train_far+train_toward+train_away+train_cross+train_two"
 

@@ -39,7 +39,7 @@ from rlnav.agent.encoding import EncodingConfig, Encoder
 from rlnav.agent.reward import RewardConfig
 from rlnav.profile import RobotProfile
 
-LEARNING_CODE = ("rlnav/agent", "services/trainer", "services/sim/gym_env.py", "services/sim/world.py")
+LEARNING_CODE = ("rlnav/agent", "services/trainer", "rlnav/sim/env.py", "rlnav/sim/world.py")
 FORMAT = "rlnav-model"
 FORMAT_VERSION = 1
 AGENTS = ("dqn", "qlearning")

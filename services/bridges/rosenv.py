@@ -23,6 +23,8 @@ REPO = Path(__file__).resolve().parents[2]
 SYSTEM_PYTHON = os.environ.get("RLNAV_ROS_PYTHON", "/usr/bin/python3")
 # What the bridge (and the rospy stand-in robot, which runs the PyBullet world) import.
 PACKAGES = ("eclipse-zenoh", "msgpack", "numpy", "pyyaml", "pybullet")
+# The parsed options of `rlnav bridge ros1`, as JSON, for the node re-executed under .venv-ros.
+ARGS_ENV = "RLNAV_BRIDGE_ARGS"
 
 
 def venv_dir() -> Path:

@@ -13,7 +13,7 @@ import numpy as np
 
 from rlnav.profile import get_profile
 from rlnav.scenario import SCENARIO_DIR, ScenarioError, load_scenario
-from services.sim import global_planner
+from rlnav import global_planner
 
 TRACK_STEP_S = 0.5
 

@@ -23,9 +23,9 @@ from rlnav import messages as m
 from rlnav.bus import Bus, RobotKeys
 from rlnav.profile import PROFILES
 from rlnav.scenario import load_scenario
-from services.planner.core import PLUGINS, PlannerCore
+from rlnav.control.core import PLUGINS, PlannerCore
 from rlnav.procs import Supervisor, rlnav_argv, start_router
-from services.sim.world import World
+from rlnav.sim.world import World
 
 REPO = Path(__file__).resolve().parents[2]
 POSES = [(-3.9, 0.0, 0.0), (-1.5, 0.3, 0.2), (-1.0, 1.9, 0.0), (1.0, 1.5, -0.6), (2.5, 0.2, -0.1)]

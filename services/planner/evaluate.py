@@ -25,7 +25,7 @@ from rlnav.metrics import mean_std
 from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
 from rlnav.runtime import atomic_write
 from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario
-from services.planner.core import PLUGINS
+from rlnav.control.core import PLUGINS
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER_ROWS = ["scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4"]

@@ -15,7 +15,7 @@ only moves messages.
 - ``--lockstep``: one command per new scan once a plan is known (a repeated scan, which the sim sends
   while it waits for a command, is answered again), ages on the sim's clock (the stamps).
 - A goal that lies on the current plan just says where the plan's next goal is; any other goal is a
-  bare goal, planned for from the robot's pose by ``services.sim.global_planner`` (straight: the
+  bare goal, planned for from the robot's pose by ``rlnav.global_planner`` (straight: the
   planner holds no map); one more than 1 km away is dropped and counted.
 - ``--replan``: global replanning around what the scan sees, every ``--replan-period`` seconds (off
   by default, as in the paper: the box is not in the map).
@@ -36,8 +36,8 @@ from rlnav.bus import Bus, RobotKeys, TrainerKeys, add_bus_args
 from rlnav.geometry import closest_point_on_path
 from rlnav.profile import PROFILES, get_profile
 from rlnav.runtime import stop_on_signals
-from services.planner.core import PLUGINS, PlannerCore, scan_points_world
-from services.sim import global_planner
+from rlnav.control.core import PLUGINS, PlannerCore, scan_points_world
+from rlnav import global_planner
 
 STATE_PERIOD_S = 0.5          # planner/state at 2 Hz
 LOCKSTEP_REPEAT_S = 0.4       # answer a repeated scan (same stamp) after this much wall time

@@ -32,7 +32,7 @@ def add_sim_arguments(p) -> None:
 
 def run_sim(args) -> int:
     from rlnav.scenario import load_scenario
-    from services.sim.world import LidarConfig, World
+    from rlnav.sim.world import LidarConfig, World
 
     world = World(load_scenario(args.scenario), lidar=LidarConfig(beams=args.beams))
     rng = np.random.default_rng(0)

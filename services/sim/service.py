@@ -16,43 +16,14 @@ import numpy as np
 from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys, add_bus_args
 from rlnav.messages import Episode, Goal, Path, Twist
-from rlnav.metrics import run_metrics
 from rlnav.profile import PROFILES, get_profile
 from rlnav.runtime import stop_on_signals
 from rlnav.scenario import RunSetup, ScenarioError, load_scenario
-from services.sim.world import LidarConfig, Perturbation, World
+from rlnav.sim.run import CMD_TIMEOUT_S, LOCKSTEP_IDLE_S, RunRecorder
+from rlnav.sim.world import LidarConfig, Perturbation, World
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz (Zenoh does not latch)
-LOCKSTEP_IDLE_S = 0.5      # lockstep: repeat the last scan after this much wall time without cmd_vel
-CMD_TIMEOUT_S = 0.5        # real time: the base stops when commands stop (motor-controller watchdog)
 PAUSE_AFTER_OUTCOME_S = 1.0
-
-
-class RunRecorder:
-    """Ground-truth record of one run: the evaluation JSON's per-run fields (DESIGN.md)."""
-
-    def __init__(self, world: World):
-        self.world = world
-        self.traj: list[list[float]] = []
-        self.tracks: list[list[list[float]]] = [[] for _ in world.setup.obstacles]
-        self.min_clearance = math.inf
-        self.sample()
-
-    def sample(self) -> None:
-        w = self.world
-        self.traj.append([round(w.t, 4), w.x, w.y, w.yaw])
-        for track, (px, py) in zip(self.tracks, w.obstacle_positions()):
-            track.append([round(w.t, 4), px, py])
-        self.min_clearance = min(self.min_clearance, w.clearance)
-
-    def record(self) -> dict:
-        w = self.world
-        rec = {"seed": w.seed, "outcome": w.outcome, "trajectory": self.traj,
-               "planned_path": w.plan.tolist(), "goals": [list(g) for g in w.goals],
-               "obstacles": [{"size": list(o.size), "track": tr} for o, tr in zip(w.setup.obstacles, self.tracks)],
-               "min_clearance_m": self.min_clearance if math.isfinite(self.min_clearance) else 1e9}
-        rec.update(run_metrics(rec))
-        return rec
 
 
 class SimNode:

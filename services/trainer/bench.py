@@ -96,7 +96,7 @@ def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
     import torch
     from stable_baselines3 import DQN
 
-    import services.sim.gym_env  # noqa: F401
+    import rlnav.sim.env  # noqa: F401
     from rlnav.agent.config import preset
     from rlnav.agent.model import ModelFile
     from services.trainer.learning import Evaluator
@@ -144,7 +144,7 @@ SIMREAL = {
 
 
 def _perturbed(world: dict):
-    from services.sim.world import LidarConfig, Perturbation
+    from rlnav.sim.world import LidarConfig, Perturbation
     lidar = LidarConfig(**world["lidar"]) if "lidar" in world else None
     pert = Perturbation(**world["perturbation"]) if "perturbation" in world else None
     return lidar, pert

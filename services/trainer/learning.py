@@ -4,7 +4,7 @@
 in one process; ``rlnav trainer`` + ``rlnav worker`` (service.py, worker.py) put the same two classes
 in separate processes with Zenoh between them. Nothing here does I/O except :class:`RunFiles`.
 
-- :class:`Actor`: runs episodes of a :class:`~services.sim.gym_env.NavCore`, epsilon-greedy on the numpy
+- :class:`Actor`: runs episodes of a :class:`~rlnav.sim.env.NavCore`, epsilon-greedy on the numpy
   network (or the Q-table) of the latest model, and returns one-step transitions and the episode record.
 - :class:`Learner`: validates and ingests transitions (wrong shapes or non-finite values are dropped and
   counted), n-step per actor, replay buffer, DQN or Q-learning updates, epsilon schedule, the model file,
@@ -37,8 +37,8 @@ from rlnav.agent.replay import NStep, PrioritizedReplay, ReplayBuffer
 from rlnav.geometry import area_between_paths, path_length
 from rlnav.profile import get_profile
 from rlnav.runtime import atomic_write
-from services.sim.gym_env import EnvConfig, NavCore
-from services.sim.world import LidarConfig, Perturbation
+from rlnav.sim.env import EnvConfig, NavCore
+from rlnav.sim.world import LidarConfig, Perturbation
 
 TRAIN_SEED_STRIDE = 100_000          # training episode i of seed s draws scenario seed s * stride + i
 
@@ -389,7 +389,7 @@ def unpack_checkpoint(data: bytes, where: str = "checkpoint") -> dict:
 
 class Evaluator:
     """Greedy runs of a model on the same seeds each time (``cfg.eval_seed`` + i), driven as the planner
-    drives: through :class:`services.planner.core.PlannerCore` (the ``dqn``/``qlearning`` plugin, the goal
+    drives: through :class:`rlnav.control.core.PlannerCore` (the ``dqn``/``qlearning`` plugin, the goal
     checker, the velocity smoother and the safety layer) in this process. Runs end on the world's
     outcomes only (a deployed robot has no agent ends), or after ``STALL_S`` seconds without progress
     along the path (counted as a timeout, to keep evaluations short). ``through_planner=False`` runs the
@@ -418,7 +418,7 @@ class Evaluator:
     def _driver(self, model: ModelFile, env: NavCore, through_planner: bool):
         """(reset(), command() -> (v, w)) for one model."""
         if through_planner:
-            from services.planner.core import PlannerCore
+            from rlnav.control.core import PlannerCore
             core = PlannerCore(model.agent, env.world.base_profile, model=model,
                                core_params={"control_period": env.cfg.dt, "goal_tolerance": env.scenario.goal_tolerance})
 

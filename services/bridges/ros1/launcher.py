@@ -13,8 +13,6 @@ import sys
 
 from services.bridges import rosenv
 
-ARGS_ENV = "RLNAV_BRIDGE_ARGS"
-
 
 def args_to_json(args) -> str:
     return json.dumps({k: v for k, v in vars(args).items() if not k.startswith("_") and not callable(v)})
@@ -29,7 +27,7 @@ def run(args) -> int:
     except RuntimeError as e:
         print(f"rlnav bridge ros1: {e}", file=sys.stderr)
         return 2
-    env = {**os.environ, ARGS_ENV: args_to_json(args)}
+    env = {**os.environ, rosenv.ARGS_ENV: args_to_json(args)}
     sys.stdout.flush()
     sys.stderr.flush()
     os.execve(str(python), [str(python), "-m", "services.bridges.ros1.node"], env)

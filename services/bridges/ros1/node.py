@@ -31,7 +31,7 @@ from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
 from services.bridges.session import Bridge, open_bus
-from services.bridges.ros1.launcher import ARGS_ENV
+from services.bridges.rosenv import ARGS_ENV
 
 PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
 RESTART_EXIT = 75         # never returned: the node re-executes itself instead

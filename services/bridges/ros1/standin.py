@@ -36,8 +36,8 @@ from rlnav.profile import PROFILES, get_profile
 from rlnav.runtime import atomic_write, stop_on_signals
 from rlnav.scenario import load_scenario
 from services.bridges.core import Transform2D
-from services.sim.service import CMD_TIMEOUT_S, LOCKSTEP_IDLE_S, RunRecorder
-from services.sim.world import LidarConfig, World
+from rlnav.sim.run import CMD_TIMEOUT_S, LOCKSTEP_IDLE_S, RunRecorder
+from rlnav.sim.world import LidarConfig, World
 
 
 

@@ -1,6 +1,6 @@
 """The simulator as a learning environment: ``World`` + the agents' encoding, actions and reward.
 
-Two layers over :class:`services.sim.world.World`:
+Two layers over :class:`rlnav.sim.world.World`:
 
 - :class:`NavCore`: the plain environment the trainers step (no Gymnasium overhead): ``reset(seed)``
   returns the encoded state, ``step(action)`` returns ``(state, reward, terminated, truncated, info)``;
@@ -11,7 +11,7 @@ Two layers over :class:`services.sim.world.World`:
   ``Discrete(len(action set))``::
 
       import gymnasium as gym
-      import services.sim.gym_env  # registers rlnav/Navigation-v0
+      import rlnav.sim.env  # registers rlnav/Navigation-v0
       env = gym.make("rlnav/Navigation-v0", scenario="scenarios/train_stage2.yaml")
 
 Keywords of the env (and fields of :class:`EnvConfig`): ``scenario`` (a file or a shipped name),
@@ -46,7 +46,7 @@ from rlnav.agent.reward import OUTCOME_OF, TIMEOUT, RewardConfig, reward
 from rlnav.messages import Scan
 from rlnav.profile import get_profile
 from rlnav.scenario import Scenario, load_scenario
-from services.sim.world import LidarConfig, Perturbation, World
+from rlnav.sim.world import LidarConfig, Perturbation, World
 
 ENV_ID = "rlnav/Navigation-v0"
 STAGE_SEP = "+"
@@ -309,7 +309,7 @@ class NavigationEnv(gym.Env):
 
 def register() -> None:
     if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="services.sim.gym_env:NavigationEnv")
+        gym.register(id=ENV_ID, entry_point="rlnav.sim.env:NavigationEnv")
 
 
 register()

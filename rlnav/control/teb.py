@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from rlnav.geometry import closest_point_on_path, path_length, point_at_arclength, resample_polyline, wrap_angle
-from services.planner.core import LocalPlanner, goal_arclength, scan_points_world
+from rlnav.control.core import LocalPlanner, goal_arclength, scan_points_world
 
 
 class TEBPlanner(LocalPlanner):

@@ -1,10 +1,10 @@
-"""Drive a :class:`services.sim.world.World` with a :class:`PlannerCore` in one process (tests, bench,
+"""Drive a :class:`rlnav.sim.world.World` with a :class:`PlannerCore` in one process (tests, bench,
 quick looks). The evaluation proper runs sim and planner as separate processes (``evaluate.py``)."""
 
 from __future__ import annotations
 
-from services.planner.core import PlannerCore
-from services.sim.world import World
+from rlnav.control.core import PlannerCore
+from rlnav.sim.world import World
 
 
 def drive(core: PlannerCore, world: World, seed: int, max_steps: int | None = None) -> dict:

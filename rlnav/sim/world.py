@@ -20,7 +20,7 @@ from rlnav.geometry import circle_box_distance, wrap_angle
 from rlnav.messages import Odom, Scan
 from rlnav.profile import PROFILES, RobotProfile
 from rlnav.scenario import MovingBox, RunSetup, Scenario
-from services.sim import global_planner
+from rlnav import global_planner
 
 REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = "reached", "collision", "out_of_bounds", "timeout"
 

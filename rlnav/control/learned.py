@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from services.planner.core import LocalPlanner
+from rlnav.control.core import LocalPlanner
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 

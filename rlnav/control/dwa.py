@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from rlnav.geometry import wrap_angle
-from services.planner.core import LocalPlanner, carrot, scan_points_world
+from rlnav.control.core import LocalPlanner, carrot, scan_points_world
 
 
 def _smooth(G: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ robot that still allows turning in place.
 
 Use it in process (the trainer's greedy evaluation does)::
 
-    from services.planner.core import PlannerCore
+    from rlnav.control.core import PlannerCore
     core = PlannerCore("dqn", profile, model="models/dqn_default.rlnav")   # or "dwa", "teb", "qlearning"
     core.set_plan(world.plan, world.goals)             # (N, 2) points, [(x, y), ...] goals in order
     v, w, status = core.compute(now, (x, y, yaw), (v, w), scan)   # scan: rlnav.messages.Scan
@@ -35,10 +35,10 @@ from rlnav.profile import RobotProfile
 
 # name -> "module:class"; loaded on demand so a numpy-only plugin never imports torch.
 PLUGINS: dict[str, str] = {
-    "dqn": "services.planner.rl:DQNPlanner",
-    "qlearning": "services.planner.rl:QLearningPlanner",
-    "dwa": "services.planner.dwa:DWAPlanner",
-    "teb": "services.planner.teb:TEBPlanner",
+    "dqn": "rlnav.control.learned:DQNPlanner",
+    "qlearning": "rlnav.control.learned:QLearningPlanner",
+    "dwa": "rlnav.control.dwa:DWAPlanner",
+    "teb": "rlnav.control.teb:TEBPlanner",
 }
 
 

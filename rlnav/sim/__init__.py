@@ -1,0 +1,1 @@
+"""The simulated world: PyBullet physics and lidar, the run recorder, the navigation environment."""

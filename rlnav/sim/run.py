@@ -1,0 +1,38 @@
+"""One simulated run as the referee records it, and the timing rules every simulated robot obeys."""
+
+from __future__ import annotations
+
+import math
+
+from rlnav.metrics import run_metrics
+from rlnav.sim.world import World
+
+LOCKSTEP_IDLE_S = 0.5      # lockstep: repeat the last scan after this much wall time without cmd_vel
+CMD_TIMEOUT_S = 0.5        # real time: the base stops when commands stop (motor-controller watchdog)
+
+
+class RunRecorder:
+    """Ground-truth record of one run: the evaluation JSON's per-run fields (DESIGN.md)."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self.traj: list[list[float]] = []
+        self.tracks: list[list[list[float]]] = [[] for _ in world.setup.obstacles]
+        self.min_clearance = math.inf
+        self.sample()
+
+    def sample(self) -> None:
+        w = self.world
+        self.traj.append([round(w.t, 4), w.x, w.y, w.yaw])
+        for track, (px, py) in zip(self.tracks, w.obstacle_positions()):
+            track.append([round(w.t, 4), px, py])
+        self.min_clearance = min(self.min_clearance, w.clearance)
+
+    def record(self) -> dict:
+        w = self.world
+        rec = {"seed": w.seed, "outcome": w.outcome, "trajectory": self.traj,
+               "planned_path": w.plan.tolist(), "goals": [list(g) for g in w.goals],
+               "obstacles": [{"size": list(o.size), "track": tr} for o, tr in zip(w.setup.obstacles, self.tracks)],
+               "min_clearance_m": self.min_clearance if math.isfinite(self.min_clearance) else 1e9}
+        rec.update(run_metrics(rec))
+        return rec
