@@ -267,4 +267,23 @@ def load_scenario(path) -> Scenario:
 
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def scenario_label(path) -> str:
+    """How a result file names a scenario: a shipped file by its name (scn1b), a file inside the
+    repository by its path from there, any other by the path as given; never an absolute path that
+    differs between two checkouts."""
+    p = Path(path)
+    try:
+        resolved = p.resolve()
+    except OSError:
+        return str(path)
+    if resolved.parent == SCENARIO_DIR.resolve() and resolved.suffix == ".yaml":
+        return resolved.stem
+    try:
+        return str(resolved.relative_to(SCENARIO_DIR.resolve().parent))
+    except ValueError:
+        return str(path)
+
+
 PAPER_SCENARIOS = ("scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4")

@@ -24,7 +24,7 @@ from rlnav.bus import EVAL_RESULTS, Bus, RobotKeys, add_bus_args
 from rlnav.metrics import mean_std
 from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
 from rlnav.runtime import atomic_write
-from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario
+from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario, scenario_label
 from rlnav.control.core import PLUGINS
 
 REPO = Path(__file__).resolve().parents[2]
@@ -128,7 +128,7 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
                     t = f"{rec['time_s']:.1f} s" if rec.get("time_s") is not None else "-"
                     print(f"  {sc.name} {planner} run {e.run} seed {rec['seed']}: {rec['outcome']:<13} {t:>8}  "
                           f"area {rec['path_area_m2']:.2f} m2  clearance {rec['min_clearance_m']:.3f} m", flush=True)
-            result = {"scenario": sc.name, "scenario_file": scen_arg, "planner": planner,
+            result = {"scenario": sc.name, "scenario_file": scenario_label(scen_arg), "planner": planner,
                       "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in ("dqn", "qlearning") else None),
                       "seed": seed, "replan": replan, "profile": profile,
                       "runs": sorted(records, key=lambda r: r["run"]), "summary": summarise(records)}
