@@ -46,6 +46,7 @@ from rlnav.agent.reward import OUTCOME_OF, TIMEOUT, RewardConfig, reward
 from rlnav.messages import Scan
 from rlnav.profile import get_profile
 from rlnav.scenario import Scenario, load_scenario
+from rlnav.sim.run import RunRecorder
 from rlnav.sim.world import LidarConfig, Perturbation, World
 
 ENV_ID = "rlnav/Navigation-v0"
@@ -141,12 +142,7 @@ class AnalyticLidar:
         cos_d = c * w._cos - s * w._sin
         sin_d = s * w._cos + c * w._sin
         r, hit = box_ranges(w.x, w.y, cos_d, sin_d, boxes, L.range_min, L.range_max)
-        if L.noise_std > 0:
-            r = r + w.rng.normal(0.0, L.noise_std, r.shape)
-        r = np.where(hit, np.clip(r, L.range_min, L.range_max), np.inf)
-        if L.dropout > 0:
-            r[w.rng.random(r.shape) < L.dropout] = np.inf
-        return r.astype(np.float32)
+        return L.measure(r, hit, w.rng)
 
     def scan(self) -> Scan:
         w = self.world
@@ -176,7 +172,6 @@ class NavCore:
         self.n_actions = len(self.action_set)
         self.obs_dim = cfg.encoding.dim
         self.seed = 0
-        self.record = True
 
     def _use(self, i: int) -> None:
         """Make the stage's scenario ``i`` (and its world, built on first use) the current one."""
@@ -226,9 +221,14 @@ class NavCore:
         self.ret = 0.0
         self.outcome: str | None = None
         self.reason: str | None = None
-        self.trajectory = [[round(w.t, 4), w.x, w.y, w.yaw]] if self.record else []
+        self.recorder = RunRecorder(w)
         self.rewards: list[float] = []
         return obs
+
+    @property
+    def trajectory(self) -> list[list[float]]:
+        """The episode's [[t, x, y, yaw], ...] so far, as the referee records a run."""
+        return self.recorder.traj
 
     def step(self, action: int):
         """One control period under one of the agent's actions: ``(state, reward, terminated, truncated, info)``."""
@@ -256,9 +256,8 @@ class NavCore:
             reason = TIMEOUT
         self.steps += 1
         self.ret += r
-        if self.record:
-            self.trajectory.append([round(w.t, 4), w.x, w.y, w.yaw])
-            self.rewards.append(r)
+        self.recorder.sample()
+        self.rewards.append(r)
         if terminated or truncated:
             self.reason = reason
             self.outcome = OUTCOME_OF[reason]

@@ -34,6 +34,20 @@ class LidarConfig:
     noise_std: float = 0.0          # m, Gaussian range noise
     dropout: float = 0.0            # probability that a beam returns nothing (inf)
 
+    def measure(self, r: np.ndarray, hit: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """What the sensor returns for the exact ranges ``r``: noise on them, clipped to the sensor's
+        range where a beam hit, inf where none did, then dropped beams."""
+        if self.noise_std > 0:
+            r = r + rng.normal(0.0, self.noise_std, r.shape)
+        return self.drop(np.where(hit, np.clip(r, self.range_min, self.range_max), np.inf), rng)
+
+    def drop(self, r: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Beams that return nothing (inf), each with probability ``dropout``."""
+        r = r.astype(np.float32)
+        if self.dropout > 0:
+            r[rng.random(r.shape) < self.dropout] = np.inf
+        return r
+
 
 @dataclass
 class Perturbation:
@@ -221,32 +235,24 @@ class World:
     def ranges(self) -> np.ndarray:
         """One lidar sweep: 360 rays from the lidar's height, PyBullet's rayTestBatch."""
         L = self.lidar
-        n = L.beams
         if self._clearance() + self.profile.radius > L.range_max + 1e-6:
             # Our own broadphase: nothing lies within range, so no ray can hit (saves the batch).
-            r = np.full(n, np.inf, dtype=np.float32)
-        else:
-            c, s = math.cos(self.yaw), math.sin(self.yaw)
-            dx = c * self._cos - s * self._sin
-            dy = s * self._cos + c * self._sin
-            # Rays start at range_min, outside the robot's own body, which they must not see.
-            f, t = self._from, self._to
-            f[:, 0] = self.x + dx * L.range_min
-            f[:, 1] = self.y + dy * L.range_min
-            f[:, 2] = t[:, 2] = self.profile.lidar_height
-            t[:, 0] = self.x + dx * L.range_max
-            t[:, 1] = self.y + dy * L.range_max
-            hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
-            self.casts += 1
-            ids, _, frac = list(zip(*hits))[:3]
-            hit = np.asarray(ids) >= 0
-            r = L.range_min + np.asarray(frac) * (L.range_max - L.range_min)
-            if L.noise_std > 0:
-                r = r + self.rng.normal(0.0, L.noise_std, n)
-            r = np.where(hit, np.clip(r, L.range_min, L.range_max), np.inf).astype(np.float32)
-        if L.dropout > 0:
-            r[self.rng.random(n) < L.dropout] = np.inf
-        return r
+            return L.drop(np.full(L.beams, np.inf), self.rng)
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        dx = c * self._cos - s * self._sin
+        dy = s * self._cos + c * self._sin
+        # Rays start at range_min, outside the robot's own body, which they must not see.
+        f, t = self._from, self._to
+        f[:, 0] = self.x + dx * L.range_min
+        f[:, 1] = self.y + dy * L.range_min
+        f[:, 2] = t[:, 2] = self.profile.lidar_height
+        t[:, 0] = self.x + dx * L.range_max
+        t[:, 1] = self.y + dy * L.range_max
+        hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
+        self.casts += 1
+        ids, _, frac = list(zip(*hits))[:3]
+        r = L.range_min + np.asarray(frac) * (L.range_max - L.range_min)
+        return L.measure(r, np.asarray(ids) >= 0, self.rng)
 
     def scan(self, stamp: float | None = None) -> Scan:
         return Scan(stamp=self.t if stamp is None else stamp, angle_min=float(self.beam_angles[0]),
