@@ -45,6 +45,16 @@ class Procs:
                 p.wait()
 
 
+def wait_for(pred, timeout: float = 10.0, step: float = 0.05) -> bool:
+    """Polls ``pred`` until it holds (True) or ``timeout`` seconds have passed (False)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step)
+    return False
+
+
 @pytest.fixture
 def procs():
     ps = Procs()

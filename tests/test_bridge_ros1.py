@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import REPO, Procs, free_port, wait_port
+from conftest import REPO, Procs, free_port, wait_for, wait_port
 from rlnav import messages as msg
 from rlnav.bus import Bus
 
@@ -75,15 +75,6 @@ def collect(bus: Bus, key: str) -> list:
     got = []
     bus.session.declare_subscriber(key, lambda s: got.append(s.payload.to_bytes()))
     return got
-
-
-def wait_for(pred, timeout=10.0, step=0.05):
-    end = time.time() + timeout
-    while time.time() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return False
 
 
 # The robot's side of the mapping test, under rospy: good messages, then bad ones; records what

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from conftest import wait_for
 from rlnav import messages as msg
 from rlnav.bus import Bus
 from services.bridges.ros2 import wire
@@ -80,15 +81,6 @@ def collect(bus: Bus, key: str) -> list:
     bus.session.declare_subscriber(key, lambda s: got.append(
         (s.payload.to_bytes(), s.attachment.to_bytes() if s.attachment is not None else None, str(s.key_expr))))
     return got
-
-
-def wait_for(pred, timeout=10.0, step=0.05):
-    end = time.time() + timeout
-    while time.time() < end:
-        if pred():
-            return True
-        time.sleep(step)
-    return False
 
 
 @pytest.mark.parametrize("layout_name,namespace", [("zenoh-bridge-ros2dds", ""), ("rmw_zenoh", ""),

@@ -8,6 +8,7 @@ from typing import Callable
 
 from rlnav import messages as msg
 from rlnav.bus import Bus
+from services.bridges import core
 
 
 def open_bus(make: Callable[[], Bus], stop: threading.Event, what: str, log=print) -> Bus | None:
@@ -36,7 +37,24 @@ class Bridge:
     def extra_status(self) -> dict:
         return {}
 
+    def warn(self, text: str) -> None:
+        print(f"[rlnav] bridge {self.name}: {text}", flush=True)
+
     # ------------------------------------------------------------ ROS -> rlnav
+
+    def guard(self, topic: str, fn: Callable) -> Callable:
+        """``fn(message)`` under the lock, the message counted as forwarded on ``topic``, or dropped
+        and counted when it cannot be mapped: a bad message never reaches the planner nor ends the bridge."""
+        def handle(m) -> None:
+            with self.lock:
+                try:
+                    fn(m)
+                    self.core.count(topic)
+                except (core.MappingError, AttributeError, TypeError, ValueError) as e:
+                    n = self.core.drop(topic)
+                    if n & (n - 1) == 0:  # 1st, 2nd, 4th... so a flood cannot flood the log
+                        self.warn(f"dropped {topic} message #{n}: {e}")
+        return handle
 
     def on_scan(self, m) -> None:
         self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))

@@ -73,28 +73,19 @@ class Ros1Bridge(Bridge):
         self.cmd_pub = rospy.Publisher(args.cmd_topic, RosTwist, queue_size=1)
         self.status_pub = rospy.Publisher(args.status_topic, String, queue_size=4, latch=True)
         self.subs = [
-            rospy.Subscriber(args.scan_topic, LaserScan, self._guard("scan", self.on_scan), queue_size=1),
-            rospy.Subscriber(args.odom_topic, Odometry, self._guard("odom", self.on_odom), queue_size=1),
-            rospy.Subscriber(args.plan_topic, RosPath, self._guard("plan", self.on_plan), queue_size=1),
-            rospy.Subscriber(args.goal_topic, PoseStamped, self._guard("goal", self.on_goal), queue_size=1),
-            rospy.Subscriber(args.tf_topic, TFMessage, self._guard("tf", self.core.mapper.tf), queue_size=16),
+            rospy.Subscriber(args.scan_topic, LaserScan, self.guard("scan", self.on_scan), queue_size=1),
+            rospy.Subscriber(args.odom_topic, Odometry, self.guard("odom", self.on_odom), queue_size=1),
+            rospy.Subscriber(args.plan_topic, RosPath, self.guard("plan", self.on_plan), queue_size=1),
+            rospy.Subscriber(args.goal_topic, PoseStamped, self.guard("goal", self.on_goal), queue_size=1),
+            rospy.Subscriber(args.tf_topic, TFMessage, self.guard("tf", self.core.mapper.tf), queue_size=16),
         ]
         bus.on(self.keys.cmd_vel, msg.decode_twist, self.on_cmd, maxsize=4)
         # The goal's status from the planner: its own goal_status if it sends one, else its state.
         bus.on(self.keys.goal_status, core.decode_status, self.on_planner_status, maxsize=8)
         bus.on(self.keys.planner_state, core.decode_status, self.on_planner_status, maxsize=8)
 
-    def _guard(self, topic: str, fn):
-        def cb(m):
-            with self.lock:
-                try:
-                    fn(m)
-                    self.core.count(topic)
-                except (core.MappingError, AttributeError, TypeError, ValueError) as e:
-                    n = self.core.drop(topic)
-                    if n & (n - 1) == 0:  # 1st, 2nd, 4th... so a flood cannot flood the log
-                        rospy.logwarn(f"rlnav bridge: dropped {topic} message #{n}: {e}")
-        return cb
+    def warn(self, text: str) -> None:
+        rospy.logwarn(f"rlnav bridge {self.name}: {text}")
 
     # ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
 

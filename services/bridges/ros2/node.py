@@ -57,7 +57,9 @@ class Ros2Bridge(Bridge):
                 self.tokens.append(ros.session.liveliness().declare_token(self.layout.endpoint_token(ep)))
             key = self.layout.subscribe_key(ep)
             self.input_keys[name] = key
-            ros.on(key, self._decoder(typename, name), self._guard(name, fn), maxsize=16 if name == "tf" else 2)
+            handle = self.guard(name, fn)
+            ros.on(key, self._decoder(typename, name), lambda _key, m, handle=handle: handle(m),
+                   maxsize=16 if name == "tf" else 2)
         bus.on(self.keys.cmd_vel, msg.decode_twist, self.on_cmd, maxsize=4)
         bus.on(self.keys.goal_status, core.decode_status, self.on_planner_status, maxsize=8)
         bus.on(self.keys.planner_state, core.decode_status, self.on_planner_status, maxsize=8)
@@ -71,18 +73,6 @@ class Ros2Bridge(Bridge):
                     self.core.drop(topic)
                 raise  # the bus logs and counts it by key too
         return decode
-
-    def _guard(self, topic: str, fn):
-        def handle(key, m):
-            with self.lock:
-                try:
-                    fn(m)
-                    self.core.count(topic)
-                except (core.MappingError, AttributeError, TypeError, ValueError) as e:
-                    n = self.core.drop(topic)
-                    if n & (n - 1) == 0:  # 1st, 2nd, 4th... so a flood cannot flood the log
-                        print(f"[rlnav] bridge ros2: dropped {topic} message #{n}: {e}", flush=True)
-        return handle
 
     # ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
 
