@@ -1,4 +1,4 @@
-"""Per-run metrics of the paper's Table 3 and the evaluation contract (DESIGN.md), from a run record."""
+"""Per-run metrics of the paper's Table 3 and the evaluation JSON, from a run record."""
 
 from __future__ import annotations
 

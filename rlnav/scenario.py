@@ -1,4 +1,4 @@
-"""Scenario files (format: scenarios/README.md): loading with validation, and per-run draws.
+"""Scenario files (format: docs/scenarios.md): loading with validation, and per-run draws.
 
 A scenario is validated as a whole when loaded: a missing or wrong field raises
 :class:`ScenarioError` naming the file and the field. ``Scenario.draw(seed)`` turns its ranges into
@@ -60,7 +60,7 @@ class MovingBox:
         lo, hi = m.range
         p0 = self.start[ax]
         d = self.direction
-        # Already at or beyond the end it heads for: it turns at once (scenarios/README.md).
+        # Already at or beyond the end it heads for: it turns at once (docs/scenarios.md).
         if (d > 0 and p0 >= hi) or (d < 0 and p0 <= lo):
             d = -d
         end = hi if d > 0 else lo
@@ -76,10 +76,6 @@ class MovingBox:
         out = list(self.start)
         out[ax] = p
         return out[0], out[1]
-
-    def velocity(self, t: float, dt: float = 1e-3) -> tuple[float, float]:
-        a, b = self.position(t), self.position(t + dt)
-        return (b[0] - a[0]) / dt, (b[1] - a[1]) / dt
 
 
 @dataclass

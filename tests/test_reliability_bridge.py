@@ -1,4 +1,4 @@
-"""Faults on the hardware bridge (issue 7), on real processes: a real ``roscore``, the rospy stand-in
+"""Faults on the hardware bridge, on real processes: a real ``roscore``, the rospy stand-in
 robot (services/bridges/ros1/standin.py: the PyBullet world behind /scan, /odom, /cmd_vel), ``rlnav
 bridge ros1``, a real-time planner and a Zenoh router.
 

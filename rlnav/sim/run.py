@@ -12,7 +12,7 @@ CMD_TIMEOUT_S = 0.5        # real time: the base stops when commands stop (motor
 
 
 class RunRecorder:
-    """Ground-truth record of one run: the evaluation JSON's per-run fields (DESIGN.md)."""
+    """Ground-truth record of one run: the evaluation JSON's per-run fields."""
 
     def __init__(self, world: World):
         self.world = world

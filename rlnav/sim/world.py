@@ -4,8 +4,8 @@ The robot is a differential-drive base the size of a TurtleBot3 Burger. Its moti
 model integrated exactly over each control period, with the profile's acceleration limits standing in
 for the motors; PyBullet holds every body and decides contact (``getClosestPoints`` of the robot's
 cylinder against each box and wall) and casts the lidar (``rayTestBatch``). The boxes move by their
-closed-form law (scenarios/README.md), so the same seed gives the same run whatever the clock.
-No I/O here: ``services/sim/service.py`` puts this world on the bus, ``gym_env.py`` behind Gymnasium.
+closed-form law (docs/scenarios.md), so the same seed gives the same run whatever the clock.
+No I/O here: ``services/sim/service.py`` puts this world on the bus, ``env.py`` behind Gymnasium.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """What both hardware bridges share: ROS messages in, rlnav messages out, and back (no I/O here).
 
-A bridge stands where the simulator stands (DESIGN.md): it publishes ``rlnav/<robot>/{scan,odom,plan,goal}``
+A bridge stands where the simulator stands: it publishes ``rlnav/<robot>/{scan,odom,plan,goal}``
 from the robot's ROS topics and sends ``rlnav/<robot>/cmd_vel`` to the robot. The ROS messages come as
 attribute objects whose fields are the ROS ones: genpy classes from rospy (ROS 1) or rosbags
 dataclasses (ROS 2); the only difference that matters here is the stamp (``secs/nsecs`` against
@@ -24,7 +24,7 @@ from rlnav.profile import RobotProfile, get_profile
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz and on change (Zenoh does not latch), as the sim does
 CMD_TIMEOUT_S = 0.5        # no cmd_vel from the planner for this long: the bridge stops the robot itself
-# ROS 2 key layouts (services/bridges/ros2/wire.py), the first the default (DESIGN.md)
+# ROS 2 key layouts (services/bridges/ros2/wire.py), the first the default
 ROS2_LAYOUTS = ("zenoh-bridge-ros2dds", "rmw_zenoh")
 STOP_REPEAT_S = 1.0        # ... and keeps sending zeros this long, then leaves /cmd_vel to others (teleop)
 
@@ -100,7 +100,7 @@ class Transform2D:
 
 
 class Mapper:
-    """ROS messages -> rlnav dataclasses, with the checks of the issue's "bad input" section."""
+    """ROS messages -> rlnav dataclasses, each refused (MappingError) when it is bad input."""
 
     def __init__(self, cfg: BridgeConfig):
         self.cfg = cfg
