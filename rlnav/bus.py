@@ -1,9 +1,9 @@
-"""The shared Zenoh bus: sessions from explicit endpoints, key expressions, and non-blocking inboxes.
+"""The shared Zenoh bus: sessions from explicit endpoints, publishers, and non-blocking inboxes.
 
-Every service opens its session here. Multicast scouting is off everywhere: endpoints are explicit
-(``--connect``, ``--listen``, or ``RLNAV_CONNECT``). Zenoh runs subscriber callbacks on its own threads,
-which they share, so our callbacks only copy the payload into a bounded queue; the service's own thread
-decodes and acts on it (see :class:`Inbox`).
+Every service opens its session here (the keys are in :mod:`rlnav.protocol`). Multicast scouting is off
+everywhere: endpoints are explicit (``--connect``, ``--listen``, or ``RLNAV_CONNECT``). Zenoh runs
+subscriber callbacks on its own threads, which they share, so our callbacks only copy the payload into
+a bounded queue; the service's own thread decodes and acts on it (see :class:`Inbox`).
 """
 
 from __future__ import annotations
@@ -15,71 +15,15 @@ import os
 import queue
 import threading
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import zenoh
 
 from rlnav import messages as msg
+from rlnav.protocol import EVAL_RESULTS, PREFIX, RobotKeys, TrainerKeys, robot_of  # noqa: F401
 from rlnav.runtime import stopping
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-PREFIX = "rlnav"
-
-
-# ---------------------------------------------------------------- key expressions
-
-
-@dataclass(frozen=True)
-class RobotKeys:
-    """The per-robot key expressions of the contract (``rlnav/<robot>/...``)."""
-    robot: str = "robot0"
-
-    def _k(self, leaf: str) -> str:
-        return f"{PREFIX}/{self.robot}/{leaf}"
-
-    @property
-    def scan(self): return self._k("scan")
-    @property
-    def odom(self): return self._k("odom")
-    @property
-    def plan(self): return self._k("plan")
-    @property
-    def goal(self): return self._k("goal")
-    @property
-    def cmd_vel(self): return self._k("cmd_vel")
-    @property
-    def episode(self): return self._k("episode")
-    @property
-    def estop(self): return self._k("estop")
-    @property
-    def truth(self): return self._k("truth")           # sim only: ground-truth pose + obstacles
-    @property
-    def planner_state(self): return self._k("planner/state")
-    @property
-    def goal_status(self): return self._k("goal_status")
-
-
-class TrainerKeys:
-    """Keys of the trainer: workers publish transitions and episodes, the learner publishes weights."""
-    transitions = f"{PREFIX}/trainer/transitions/*"       # per worker: .../transitions/<robot>
-    episodes = f"{PREFIX}/trainer/episodes"
-    weights = f"{PREFIX}/trainer/weights"
-    status = f"{PREFIX}/trainer/status"
-    control = f"{PREFIX}/trainer/control"
-
-    @staticmethod
-    def transitions_of(robot: str) -> str:
-        return f"{PREFIX}/trainer/transitions/{robot}"
-
-
-EVAL_RESULTS = f"{PREFIX}/eval/results"
-
-
-def robot_of(key: str) -> str | None:
-    """``rlnav/<robot>/...`` -> ``<robot>``."""
-    parts = str(key).split("/")
-    return parts[1] if len(parts) >= 3 and parts[0] == PREFIX else None
 
 
 # ---------------------------------------------------------------- sessions
@@ -155,29 +99,30 @@ def max_payload_bytes(key: str) -> int:
 
 
 class Inbox:
-    """A bounded queue of raw payloads filled by a Zenoh callback that never blocks.
+    """A bounded queue of samples filled by a Zenoh callback that never blocks.
 
     ``keep_latest`` drops the oldest sample when full (state topics); otherwise the newest is dropped
     and counted (queues whose consumer must see the backlog, like transitions). A payload above
-    ``max_bytes`` is refused before it is copied (a flood of huge garbage costs no copy and no decode)
-    and reported to ``on_refused(key, size)``. ``stamped``: items are ``(key, payload, arrival)`` with the
-    ``time.monotonic()`` of the sample's arrival (a consumer that ages data by arrival, not by when it
-    got round to reading it)."""
+    ``max_bytes`` is refused before it is copied (a flood of huge garbage costs no copy and no decode).
+    With ``decode``, items come out decoded, on the consumer's thread; a payload it refuses (any
+    ``ValueError``) is skipped. Refused payloads are reported to ``on_drop(key, error)``. Items are
+    ``(key, payload)``; ``stamped`` adds the ``time.monotonic()`` of the sample's arrival (a consumer
+    that ages data by arrival, not by when it got round to reading it)."""
 
     def __init__(self, maxsize: int = 64, keep_latest: bool = True, max_bytes: int = msg.MAX_PAYLOAD_BYTES,
-                 on_refused: Callable[[str, int], None] | None = None, stamped: bool = False):
+                 on_drop: Callable[[str, Exception], None] | None = None, stamped: bool = False,
+                 decode: Callable[[bytes], object] | None = None):
         self.q: queue.Queue = queue.Queue(maxsize)
         self.keep_latest = keep_latest
         self.stamped = stamped
-        self.max_bytes, self.on_refused = max_bytes, on_refused
+        self.max_bytes, self.on_drop, self.decode = max_bytes, on_drop, decode
         self.overflow = self.oversized = 0
 
     def _put(self, sample: zenoh.Sample) -> None:
         size = len(sample.payload)
         if size > self.max_bytes:
             self.oversized += 1
-            if self.on_refused is not None:
-                self.on_refused(str(sample.key_expr), size)
+            self._dropped(str(sample.key_expr), ValueError(f"payload of {size} bytes exceeds {self.max_bytes}"))
             return
         item = (str(sample.key_expr), sample.payload.to_bytes())
         if self.stamped:
@@ -195,20 +140,56 @@ class Inbox:
                 except queue.Empty:
                     pass
 
-    def get(self, timeout: float | None = None):
-        """Next (key, payload), or None after ``timeout`` seconds."""
+    def _dropped(self, key: str, err: Exception) -> None:
+        if self.on_drop is not None:
+            self.on_drop(key, err)
+
+    def _decoded(self, item: tuple) -> tuple | None:
+        if self.decode is None:
+            return item
+        key, payload, *rest = item
         try:
-            return self.q.get(timeout=timeout)
-        except queue.Empty:
+            return (key, self.decode(payload), *rest)
+        except ValueError as e:
+            self._dropped(key, e)
             return None
 
-    def drain(self) -> list:
+    def get(self, timeout: float | None = None):
+        """The next item, or None after ``timeout`` seconds."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            try:
+                item = self.q.get(timeout=None if end is None else max(0.0, end - time.monotonic()))
+            except queue.Empty:
+                return None
+            item = self._decoded(item)
+            if item is not None:
+                return item
+
+    def _take(self) -> list:
         out = []
         while True:
             try:
                 out.append(self.q.get_nowait())
             except queue.Empty:
                 return out
+
+    def drain(self) -> list:
+        """Every item queued, oldest first."""
+        return [d for d in map(self._decoded, self._take()) if d is not None]
+
+    def latest(self) -> list:
+        """The newest item of each key that decodes, for state topics: older ones are superseded and
+        not decoded at all (a flood of scans costs one decode per key)."""
+        by_key: dict[str, list] = {}
+        for item in self._take():
+            by_key.setdefault(item[0], []).append(item)
+        out = []
+        for items in by_key.values():
+            item = next((d for d in map(self._decoded, reversed(items)) if d is not None), None)
+            if item is not None:
+                out.append(item)
+        return out
 
 
 class Bus:
@@ -250,13 +231,10 @@ class Bus:
         pub.put(payload)
 
     def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False,
-              stamped: bool = False) -> Inbox:
-        """Samples of ``key`` queued for our own thread; ``remote_only`` ignores this session's own puts;
-        ``stamped`` adds each sample's arrival time (``Inbox``)."""
-        limit = max_payload_bytes(key)
-        box = Inbox(maxsize, keep_latest, limit,
-                    lambda k, n: self.count_drop(k, ValueError(f"payload of {n} bytes exceeds {limit}")),
-                    stamped=stamped)
+              stamped: bool = False, decode: Callable[[bytes], object] | None = None) -> Inbox:
+        """Samples of ``key`` queued for our own thread (:class:`Inbox`); ``remote_only`` ignores this
+        session's own puts. A payload refused (too big, or by ``decode``) is counted in ``dropped``."""
+        box = Inbox(maxsize, keep_latest, max_payload_bytes(key), self.count_drop, stamped=stamped, decode=decode)
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._subs.append(self.session.declare_subscriber(key, box._put, allowed_origin=origin))
         self._inboxes.append((key, box))
@@ -271,21 +249,15 @@ class Bus:
 
     def on(self, key: str, decode: Callable[[bytes], object], handle: Callable[[str, object], None],
            maxsize: int = 64, keep_latest: bool = True) -> None:
-        """Decode and handle each sample of ``key`` on a thread of our own; malformed ones are counted."""
-        box = self.inbox(key, maxsize, keep_latest)
+        """``handle(key, message)`` for each sample of ``key`` that ``decode`` accepts, on a thread of
+        our own: an inbox read for us."""
+        box = self.inbox(key, maxsize, keep_latest, decode=decode)
 
         def loop():
             while not self.closed.is_set():
                 item = box.get(timeout=0.2)
-                if item is None:
-                    continue
-                k, payload = item
-                try:
-                    msg = decode(payload)
-                except ValueError as e:
-                    self.count_drop(k, e)
-                    continue
-                handle(k, msg)
+                if item is not None:
+                    handle(*item)
 
         t = threading.Thread(target=loop, name=f"bus:{key}", daemon=True)
         t.start()

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 import msgpack
 import numpy as np
 
+from rlnav.protocol import OUTCOMES
+
 # Bounds for untrusted payloads: msgpack refuses larger containers before allocating them.
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
 MAX_MODEL_BYTES = 64 * 1024 * 1024      # a model file (rlnav/trainer/weights), the one bigger payload
@@ -93,7 +95,7 @@ class Episode:
     seed: int
     scenario: str
     stamp: float
-    outcome: str | None = None    # reached | collision | out_of_bounds | timeout
+    outcome: str | None = None    # one of rlnav.protocol.Outcome
     time_s: float | None = None
     extra: dict = field(default_factory=dict)
 
@@ -335,7 +337,6 @@ def encode_episode(e: Episode) -> bytes:
 
 
 _EPISODE_KEYS = {"event", "robot", "run", "seed", "scenario", "stamp", "outcome", "time_s"}
-OUTCOMES = ("reached", "collision", "out_of_bounds", "timeout")
 
 
 def decode_episode(data: bytes) -> Episode:

@@ -12,7 +12,7 @@ import time
 
 from rlnav.bus import Bus, TrainerKeys
 from rlnav.messages import unpack
-from services.trainer.wire import EPISODE_FIELDS, STATUS_FIELDS
+from rlnav.protocol import EPISODE_FIELDS, STATUS_FIELDS
 from tests.conftest import REPO, RLNAV
 
 FAST = ["--set", "learning_starts=100", "--set", "batch_size=32", "--set", "stage_check_every=1000",

@@ -130,7 +130,7 @@ class TrainerNode:
         self.weights_every_s = weights_every_s
         self.worker_timeout_s = worker_timeout_s
         self.transitions = bus.inbox(TrainerKeys.transitions, maxsize=TRANSITIONS_INBOX, keep_latest=False)
-        self.heartbeats = bus.inbox(wire.HEARTBEATS, maxsize=256, keep_latest=False)
+        self.heartbeats = bus.inbox(TrainerKeys.heartbeats, maxsize=256, keep_latest=False)
         self.workers: dict[str, dict] = {}
         self.state = "running"
         self._status_at = self._weights_at = 0.0

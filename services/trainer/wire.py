@@ -1,14 +1,15 @@
-"""The trainer's payloads on the bus (msgpack maps; docs/agents.md lists every field).
+"""The trainer's payloads on the bus (msgpack maps; docs/agents.md lists every field, the keys are
+:class:`rlnav.protocol.TrainerKeys`).
 
-- ``rlnav/trainer/transitions/<robot>`` (worker -> trainer): a batch of one worker's consecutive one-step
-  transitions, arrays as float32/uint8 little-endian bytes; the batch that ends an episode also carries
-  the worker's part of the episode record (``record``).
-- ``rlnav/trainer/heartbeat/<robot>`` (worker -> trainer, 1 Hz): ``{"robot", "episodes", "steps",
-  "model_version", "stamp"}``, so an idle or stuck worker is told apart from a dead one.
-- ``rlnav/trainer/weights`` (trainer -> workers and planners): the model file's bytes (rlnav/agent/model.py).
-- ``rlnav/trainer/episodes`` (trainer -> dashboard): one record per episode (see :data:`EPISODE_FIELDS`).
-- ``rlnav/trainer/status`` (trainer, 1 Hz): :data:`STATUS_FIELDS` plus ``epsilon``, ``stage`` (the
-  scenario workers should run), ``weights_version``, ``workers`` and ``best``.
+- transitions (worker -> trainer): a batch of one worker's consecutive one-step transitions, arrays as
+  float32/uint8 little-endian bytes; the batch that ends an episode also carries the worker's part of
+  the episode record (``record``).
+- heartbeat (worker -> trainer, 1 Hz): ``{"robot", "episodes", "steps", "model_version", "stamp"}``, so
+  an idle or stuck worker is told apart from a dead one.
+- weights (trainer -> workers and planners): the model file's bytes (rlnav/agent/model.py).
+- episodes (trainer -> dashboard): one :class:`rlnav.protocol.EpisodeRecord` per episode.
+- status (trainer, 1 Hz): :class:`rlnav.protocol.RunStatus` plus ``epsilon``, ``stage`` (the scenario
+  workers should run), ``weights_version``, ``workers`` and ``best``.
 """
 
 from __future__ import annotations
@@ -18,20 +19,11 @@ import time
 
 import numpy as np
 
-from rlnav.bus import PREFIX
 from rlnav.messages import DecodeError, pack, unpack
+from rlnav.protocol import EPISODE_FIELDS, OUTCOMES
 
 WIRE_VERSION = 1
-HEARTBEATS = f"{PREFIX}/trainer/heartbeat/*"
 MAX_BATCH = 1024
-
-EPISODE_FIELDS = ("run_id", "episode", "robot", "scenario", "seed", "reward", "length", "outcome", "epsilon",
-                  "loss", "time_s", "stamp", "greedy", "trajectory", "rewards")
-STATUS_FIELDS = ("run_id", "agent", "config", "state", "episodes", "updates", "transitions", "dropped", "stamp")
-
-
-def heartbeat_of(robot: str) -> str:
-    return f"{PREFIX}/trainer/heartbeat/{robot}"
 
 
 def encode_batch(robot: str, obs, action, reward, next_obs, terminated, ended, *, run_id: str | None,
@@ -79,7 +71,6 @@ def decode_batch(payload: bytes) -> dict:
     return out
 
 
-OUTCOMES = ("reached", "collision", "out_of_bounds", "timeout")
 MAX_STEPS = 100_000
 
 
@@ -113,7 +104,7 @@ def clean_record(rec) -> dict:
 
 
 def encode_episode(rec: dict) -> bytes:
-    """The dashboard's episode record: exactly :data:`EPISODE_FIELDS`."""
+    """The dashboard's episode record: exactly the fields of :class:`rlnav.protocol.EpisodeRecord`, in order."""
     return pack({k: _finite(rec.get(k)) for k in EPISODE_FIELDS})
 
 

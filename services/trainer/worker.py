@@ -80,7 +80,7 @@ class WorkerNode:
         now = time.monotonic()
         if now - self._hb_at >= 1.0:
             self._hb_at = now
-            self.bus.put(wire.heartbeat_of(self.robot), pack({
+            self.bus.put(TrainerKeys.heartbeat_of(self.robot), pack({
                 "robot": self.robot, "episodes": self.episodes, "steps": self.steps, "run_id": self.run_id,
                 "model_version": -1 if self.actor is None else self.actor.model_version, "stamp": time.time()}))
 
