@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from rlnav.mapfile import MapError, load_map
+
 GLOBAL_PLANNERS = ("navfn", "straight")
 FIRST = ("away", "toward", "increasing", "decreasing")
 
@@ -170,7 +172,8 @@ _TOP = {"name", "description", "world", "robot", "goals", "goal_tolerance", "glo
         "obstacles", "runs", "time_limit"}
 
 
-def parse_scenario(data, where: str = "<scenario>") -> Scenario:
+def parse_scenario(data, where: str = "<scenario>", base=".") -> Scenario:
+    """A scenario from its file's data; ``world.map`` is read relative to ``base``."""
     c = _Checker(where)
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: expected a YAML map at the top level")
@@ -183,13 +186,24 @@ def parse_scenario(data, where: str = "<scenario>") -> Scenario:
     world = c.req(data, "world")
     if not isinstance(world, dict):
         c.fail("world", "expected a map")
-    b = c.req(world, "bounds", "world.")
+    walls = []
+    if world.get("map") is not None:
+        # A map_server map's occupied cells are walls; its extent is the default bounds.
+        if not isinstance(world["map"], str):
+            c.fail("world.map", f"expected the path of a map_server YAML, got {world['map']!r}")
+        try:
+            grid = load_map(Path(base) / world["map"])
+        except MapError as e:
+            c.fail("world.map", str(e))
+        walls = [Wall(size=size, position=pos, yaw=yaw) for size, pos, yaw in grid.boxes()]
+        b = world.get("bounds") or [list(v) for v in grid.bounds()]
+    else:
+        b = c.req(world, "bounds", "world.")
     if not isinstance(b, list) or len(b) != 2:
         c.fail("world.bounds", "expected [[xmin, ymin], [xmax, ymax]]")
     (x0, y0), (x1, y1) = c.vec(b[0], "world.bounds[0]", 2), c.vec(b[1], "world.bounds[1]", 2)
     if not (x0 < x1 and y0 < y1):
         c.fail("world.bounds", "needs xmin < xmax and ymin < ymax")
-    walls = []
     for i, w in enumerate(world.get("walls") or []):
         f = f"world.walls[{i}]"
         if not isinstance(w, dict):
@@ -257,7 +271,7 @@ def load_scenario(path) -> Scenario:
         data = yaml.safe_load(p.read_text())
     except yaml.YAMLError as e:
         raise ScenarioError(f"{p}: not valid YAML: {e}") from None
-    sc = parse_scenario(data, str(p))
+    sc = parse_scenario(data, str(p), base=p.parent)
     sc.path = str(p)
     return sc
 
