@@ -87,7 +87,7 @@ class Ros1Bridge(Bridge):
     def warn(self, text: str) -> None:
         rospy.logwarn(f"rlnav bridge {self.name}: {text}")
 
-    # ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
+    # guard, ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
 
     # ------------------------------------------------------------ rlnav -> ROS
 

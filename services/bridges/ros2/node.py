@@ -74,7 +74,7 @@ class Ros2Bridge(Bridge):
                 raise  # the bus logs and counts it by key too
         return decode
 
-    # ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
+    # guard, ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
 
     # ------------------------------------------------------------ rlnav -> ROS
 
