@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("services.trainer.train", "train an agent on this machine and write the best model"),
     "eval": ("services.planner.evaluate", "evaluate a planner on a scenario (sim and planner over Zenoh)"),
     "bench": ("rlnav.bench", "benchmarks, each printing its figures"),
+    "worlds": ("rlnav.worlds.cli", "write worlds of a family (clutter, corridors, rooms...) as scenario files"),
 }
 
 
