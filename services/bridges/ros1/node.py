@@ -30,7 +30,7 @@ from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
-from services.bridges.session import Bridge, open_bus
+from services.bridges.bridge import Bridge
 from services.bridges.rosenv import ARGS_ENV
 
 PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
@@ -87,7 +87,7 @@ class Ros1Bridge(Bridge):
     def warn(self, text: str) -> None:
         rospy.logwarn(f"rlnav bridge {self.name}: {text}")
 
-    # guard, ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
+    # guard, ROS -> rlnav, on_cmd, on_planner_status, tick and status: bridge.Bridge
 
     # ------------------------------------------------------------ rlnav -> ROS
 
@@ -106,9 +106,7 @@ def run(args) -> int:
     stop = stop_on_signals()
     # Our own signal handlers: rospy's would end the process without a last zero command.
     rospy.init_node(args.node_name, anonymous=False, disable_signals=True)
-    bus = open_bus(lambda: Bus.from_args(args), stop, "bridge ros1", log=rospy.loginfo)
-    if bus is None:
-        return 0
+    bus = Bus.from_args(args)      # waits for a router that is not up yet
     bridge = Ros1Bridge(args, bus)
     watch = MasterWatch(rospy.get_name())
     rospy.loginfo(f"rlnav bridge ros1: robot={args.robot} master={rosgraph.get_master_uri()} "

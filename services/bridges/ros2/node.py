@@ -19,7 +19,7 @@ from rlnav import messages as msg
 from rlnav.bus import Bus, RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
-from services.bridges.session import Bridge, open_bus
+from services.bridges.bridge import Bridge
 from services.bridges.ros2 import wire
 
 PERIOD_S = 0.1
@@ -74,7 +74,7 @@ class Ros2Bridge(Bridge):
                 raise  # the bus logs and counts it by key too
         return decode
 
-    # guard, ROS -> rlnav, on_cmd, on_planner_status, tick and status: session.Bridge
+    # guard, ROS -> rlnav, on_cmd, on_planner_status, tick and status: bridge.Bridge
 
     # ------------------------------------------------------------ rlnav -> ROS
 
@@ -124,15 +124,8 @@ def run(args) -> int:
         print(f"rlnav bridge ros2: {e}", file=sys.stderr)
         return 2
     stop = stop_on_signals()
-    bus = open_bus(lambda: Bus.from_args(args), stop, "bridge ros2")
-    if bus is None:
-        return 0
-    ros = bus
-    if args.ros_connect:
-        ros = open_bus(lambda: Bus(connect=args.ros_connect, mode="client"), stop, "bridge ros2 (ROS side)")
-        if ros is None:
-            bus.close()
-            return 0
+    bus = Bus.from_args(args)      # waits for a router that is not up yet
+    ros = Bus(connect=args.ros_connect) if args.ros_connect else bus
     bridge = Ros2Bridge(args, bus, ros)
     print(f"[rlnav] bridge ros2 up: robot={args.robot} layout={args.layout} namespace={args.namespace or '-'} "
           f"cmd={bridge.layout.key(bridge.cmd_ep)} ({bridge.cmd_type})", flush=True)
