@@ -50,7 +50,12 @@ class Child:
     proc: subprocess.Popen | None = None
     restarts: int = 0
     next_start: float = 0.0
-    log: object = None
+
+    def signal(self, sig: int) -> None:
+        """Send ``sig`` to the child's process group (itself and whatever it started)."""
+        if self.proc is not None:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.proc.pid, sig)
 
 
 class ChildFailed(RuntimeError):
@@ -58,10 +63,13 @@ class ChildFailed(RuntimeError):
 
 
 class Supervisor:
-    def __init__(self, log_dir: str | None = None, quiet: bool = False):
+    """Children with their output in ``log_dir/<name>.log`` (else discarded when ``quiet``), run in ``cwd``."""
+
+    def __init__(self, log_dir: str | None = None, quiet: bool = False, cwd: str | None = None):
         self.children: list[Child] = []
         self.log_dir = log_dir
         self.quiet = quiet
+        self.cwd = cwd
 
     def start(self, name: str, argv: list[str], restart: bool = True, env: dict | None = None) -> Child:
         c = Child(name, argv, restart, env or {})
@@ -69,17 +77,23 @@ class Supervisor:
         self._spawn(c)
         return c
 
+    def log_path(self, name: str) -> str | None:
+        return os.path.join(self.log_dir, f"{name}.log") if self.log_dir else None
+
     def _spawn(self, c: Child) -> None:
-        out = None
+        log = None
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
-            c.log = open(os.path.join(self.log_dir, f"{c.name}.log"), "ab")
-            out = c.log
-        elif self.quiet:
-            out = subprocess.DEVNULL
+            log = open(self.log_path(c.name), "ab")
+        out = log or (subprocess.DEVNULL if self.quiet else None)
         env = {**os.environ, "PYTHONUNBUFFERED": "1", **c.env}
-        c.proc = subprocess.Popen(c.argv, env=env, start_new_session=True, stdout=out,
-                                  stderr=subprocess.STDOUT if out is not None else None)
+        try:
+            # children are daemons: none reads the terminal, and none takes its input from ours
+            c.proc = subprocess.Popen(c.argv, env=env, cwd=self.cwd, start_new_session=True, stdin=subprocess.DEVNULL,
+                                      stdout=out, stderr=subprocess.STDOUT if out is not None else None)
+        finally:
+            if log:
+                log.close()   # the child writes to its own copy
 
     def poll(self) -> list[str]:
         """Restart children that died (back-off 1, 2, 4 ... 30 s); returns the names of the dead ones."""
@@ -106,15 +120,14 @@ class Supervisor:
         for c in self.children:
             code = c.proc.poll() if c.proc else None
             if not c.restart and code not in (None, 0):
-                where = f" (log: {os.path.join(self.log_dir, c.name + '.log')})" if self.log_dir else ""
+                where = f" (log: {self.log_path(c.name)})" if self.log_dir else ""
                 raise ChildFailed(f"{c.name} exited with code {code}{where}")
 
     def stop_all(self, timeout: float = 8.0) -> None:
         """SIGTERM every child (last started first), then SIGKILL what is left after ``timeout``."""
         for c in reversed(self.children):
             if c.proc and c.proc.poll() is None:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(c.proc.pid, signal.SIGTERM)
+                c.signal(signal.SIGTERM)
         end = time.monotonic() + timeout
         for c in reversed(self.children):
             if c.proc is None:
@@ -122,11 +135,8 @@ class Supervisor:
             try:
                 c.proc.wait(max(0.1, end - time.monotonic()))
             except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(c.proc.pid, signal.SIGKILL)
+                c.signal(signal.SIGKILL)
                 c.proc.wait()
-            if c.log:
-                c.log.close()
 
     def __enter__(self):
         return self
