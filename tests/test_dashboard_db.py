@@ -13,19 +13,21 @@ import pytest
 from pydantic import ValidationError
 
 from rlnav import messages as m
+from rlnav.protocol import EpisodeRecord, EvalResult, RunStatus
 from rlnav.scenario import load_scenario
-from services.dashboard import db, records
+from services.dashboard import crud, db
 from services.dashboard.analysis import episodes_csv, moving_average, moving_average_np, paper_table
 from services.dashboard.auth import load_or_create_token, token_ok
+from services.dashboard.ingest import decoder
 from services.dashboard.live import LiveHub, validate_truth
 from services.dashboard.world_view import episode_world
 
 
-def rec(i=0, **kw) -> records.EpisodeRecord:
+def rec(i=0, **kw) -> EpisodeRecord:
     d = {"run_id": "r", "episode": i, "scenario": "scn1b", "seed": i, "reward": 1.5 * i, "length": 3,
          "outcome": "reached", "time_s": 0.3, "stamp": 100.0 + i, "trajectory": [[0, 0, 0, 0], [0.1, 0.1, 0, 0]],
          "rewards": [0.5, 0.5, 0.5], **kw}
-    return records.EpisodeRecord.model_validate(d)
+    return EpisodeRecord.model_validate(d)
 
 
 def test_migrations_bring_a_new_file_to_the_schema_once(tmp_path):
@@ -45,24 +47,24 @@ def test_writer_commits_each_record_whole_or_not_at_all(tmp_path):
     w = db.Writer(tmp_path / "d.sqlite")
     r = db.Reader(tmp_path / "d.sqlite")
     try:
-        w.call(lambda c: records.store_episode(c, rec(0)))
-        w.call(lambda c: records.store_episode(c, rec(1)))
+        w.call(lambda c: crud.store_episode(c, rec(0)))
+        w.call(lambda c: crud.store_episode(c, rec(1)))
 
         def half(c):
-            records.store_episode(c, rec(2))
+            crud.store_episode(c, rec(2))
             raise sqlite3.IntegrityError("fails after the first insert")
         with pytest.raises(sqlite3.IntegrityError):
             w.call(half)
         assert [x["episode"] for x in r.all("SELECT episode FROM episodes ORDER BY episode")] == [0, 1]
         assert w.failed == 1 and w.written == 2
         # the same episode again replaces it (a trainer that republishes), the run is kept up to date
-        w.call(lambda c: records.store_episode(c, rec(1, outcome="collision")))
+        w.call(lambda c: crud.store_episode(c, rec(1, outcome="collision")))
         assert r.one("SELECT outcome FROM episodes WHERE episode=1")[0] == "collision"
         run = r.one("SELECT * FROM runs WHERE run_id='r'")
         assert run["episodes"] == 0 and run["state"] == "running" and run["source"] == "trainer"
-        st = records.RunStatus.model_validate({"run_id": "r", "agent": "dqn", "state": "finished", "episodes": 2,
+        st = RunStatus.model_validate({"run_id": "r", "agent": "dqn", "state": "finished", "episodes": 2,
                                                "updates": 7, "stamp": 200.0})
-        w.call(lambda c: records.store_status(c, st))
+        w.call(lambda c: crud.store_status(c, st))
         run = r.one("SELECT * FROM runs WHERE run_id='r'")
         assert (run["state"], run["updates"], run["agent"], run["stamp"]) == ("finished", 7, "dqn", 200.0)
         # readers never write
@@ -77,11 +79,11 @@ def test_an_evaluation_is_replaced_whole(tmp_path):
     r = db.Reader(tmp_path / "d.sqlite")
     try:
         def ev(n):
-            return records.EvalResult.model_validate({"eval_id": "e", "scenario": "scn1b", "planner": "dqn",
+            return EvalResult.model_validate({"eval_id": "e", "scenario": "scn1b", "planner": "dqn",
                                                       "runs": [{"seed": k, "outcome": "reached", "time_s": 30.0}
                                                                for k in range(n)]})
-        w.call(lambda c: records.store_eval(c, ev(5)))
-        w.call(lambda c: records.store_eval(c, ev(2)))
+        w.call(lambda c: crud.store_eval(c, ev(5)))
+        w.call(lambda c: crud.store_eval(c, ev(2)))
         assert r.one("SELECT n_runs FROM evaluations")[0] == 2
         assert r.one("SELECT COUNT(*) FROM eval_runs")[0] == 2
     finally:
@@ -89,21 +91,22 @@ def test_an_evaluation_is_replaced_whole(tmp_path):
 
 
 def test_bus_records_are_validated_and_refused_with_the_field_named():
+    decode_episode, decode_eval = decoder(EpisodeRecord), decoder(EvalResult)
     good = m.pack(rec(3).model_dump())
-    assert records.decode_episode_record(good).episode == 3
+    assert decode_episode(good).episode == 3
     for bad, field in (({"reward": float("nan")}, "reward"), ({"outcome": "exploded"}, "outcome"),
                        ({"episode": -1}, "episode"), ({"trajectory": [[0, 1]]}, "trajectory")):
         with pytest.raises(ValidationError, match=field):
-            records.decode_episode_record(m.pack({**rec(3).model_dump(), **bad}))
+            decode_episode(m.pack({**rec(3).model_dump(), **bad}))
     d = rec(3).model_dump()
     del d["scenario"]
     with pytest.raises(ValueError, match="scenario"):
-        records.decode_episode_record(m.pack(d))
+        decode_episode(m.pack(d))
     with pytest.raises(m.DecodeError):
-        records.decode_episode_record(b"\x93\x01\x02")      # an array, not a map
-    assert records.decode_episode_record(m.pack({**rec(3).model_dump(), "loss": float("nan")})).loss is None
+        decode_episode(b"\x93\x01\x02")      # an array, not a map
+    assert decode_episode(m.pack({**rec(3).model_dump(), "loss": float("nan")})).loss is None
     with pytest.raises(ValidationError, match="runs"):
-        records.decode_eval(m.pack({"eval_id": "e", "scenario": "s", "planner": "p", "runs": []}))
+        decode_eval(m.pack({"eval_id": "e", "scenario": "s", "planner": "p", "runs": []}))
 
 
 def test_token_is_made_once_private_and_checked(tmp_path):

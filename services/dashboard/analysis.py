@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from rlnav.protocol import EPISODE_SUMMARY_FIELDS
+
 DEFAULT_WINDOW = 100   # Fig. 5 spans 10050 episodes; a 100-episode window smooths it the same way
 
 # The paper's Table 3 (Sect. 5): dqn_local_planner, five runs per scenario; time and area over the
@@ -65,8 +67,7 @@ def moving_average_np(values: list, window: int) -> list:
     return [float(x) if k else None for x, k in zip(m, n > 0)]
 
 
-CSV_FIELDS = ["id", "run_id", "episode", "robot", "scenario", "seed", "reward", "length", "outcome",
-              "epsilon", "loss", "time_s", "stamp", "greedy"]
+CSV_FIELDS = ["id", *EPISODE_SUMMARY_FIELDS]
 
 
 def episodes_csv(rows: list[dict]) -> str:

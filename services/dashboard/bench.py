@@ -9,10 +9,7 @@ page makes (median and 95th percentile over repeated requests), and the live str
 from __future__ import annotations
 
 import json
-import os
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -20,10 +17,10 @@ import time
 import urllib.request
 from pathlib import Path
 
-
 from rlnav import messages as msg
-from rlnav.bus import Bus, TrainerKeys, run_router
-from rlnav.procs import free_port, wait_port
+from rlnav.bus import Bus, run_router
+from rlnav.procs import Supervisor, free_port, rlnav_argv, wait_port
+from rlnav.protocol import EpisodeRecord, Outcome, TrainerKeys
 
 
 def add_arguments(p) -> None:
@@ -52,10 +49,10 @@ def _latency(url: str, n: int) -> tuple[float, float]:
 
 def _record(i: int, steps: int) -> bytes:
     traj = [[round(0.1 * k, 2), -3.9 + 0.03 * k, 0.001 * k, 0.01 * k] for k in range(steps)]
-    return msg.pack({"run_id": "bench", "episode": i, "robot": "worker0", "scenario": "scn1b", "seed": i,
-                     "reward": float(i % 50), "length": steps, "outcome": "reached" if i % 3 else "collision",
-                     "epsilon": 0.1, "loss": 0.01, "time_s": 0.1 * steps, "stamp": time.time(),
-                     "greedy": False, "trajectory": traj, "rewards": [0.1] * steps})
+    return msg.pack(EpisodeRecord(
+        run_id="bench", episode=i, robot="worker0", scenario="scn1b", seed=i, reward=float(i % 50), length=steps,
+        outcome=Outcome.REACHED if i % 3 else Outcome.COLLISION, epsilon=0.1, loss=0.01, time_s=0.1 * steps,
+        stamp=time.time(), greedy=False, trajectory=traj, rewards=[0.1] * steps).model_dump())
 
 
 def run(args) -> int:
@@ -65,12 +62,12 @@ def run(args) -> int:
     threading.Thread(target=run_router, args=([ep], stop), daemon=True).start()
     wait_port(rport)
     with tempfile.TemporaryDirectory() as tmp:
-        proc = subprocess.Popen([sys.executable, "-m", "rlnav.cli", "dashboard", "--port", str(hport),
-                                 "--data-dir", tmp, "--connect", ep], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+        kids = Supervisor(quiet=True)
+        dash = kids.start("dashboard", rlnav_argv("dashboard", "--port", str(hport), "--data-dir", tmp, "--connect", ep),
+                          restart=False)
         base = f"http://127.0.0.1:{hport}"
         try:
-            wait_port(hport, timeout=30)
+            wait_port(hport, timeout=30, alive=lambda: dash.proc.poll() is None)
             payloads = [_record(i, args.steps) for i in range(args.episodes)]
             with Bus(connect=[ep]) as bus:
                 time.sleep(0.5)
@@ -111,8 +108,7 @@ def run(args) -> int:
                 med, p95 = _latency(base + path, args.repeat)
                 print(f"GET {name:<28} median {med:7.2f} ms   p95 {p95:7.2f} ms")
         finally:
-            os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait(timeout=30)
+            kids.stop_all(timeout=30)
             stop.set()
     return 0
 

@@ -11,9 +11,10 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-
 from rlnav import messages as msg
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
+from services.dashboard import crud
 from services.dashboard.config import Settings
 from services.dashboard.db import Reader, Writer
 from services.dashboard.jobs import JobManager
@@ -37,7 +38,7 @@ class Context:
     def known_robot(self, name: str) -> bool:
         if name in self.live.names():
             return True
-        return self.reader.one("SELECT 1 FROM robots WHERE name=?", (name,)) is not None
+        return crud.robot_known(self.reader, name)
 
     def send_goal(self, robot: str, x: float, y: float, yaw: float, frame_id: str) -> tuple[str, dict]:
         key = RobotKeys(robot).goal

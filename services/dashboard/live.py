@@ -113,7 +113,6 @@ class LiveHub:
         self.robots: dict[str, RobotLive] = {}
         self.lock = threading.Lock()
         self.version = 0
-        self.changed = threading.Condition(self.lock)
 
     def _robot(self, name: str) -> RobotLive:
         r = self.robots.get(name)
@@ -125,7 +124,6 @@ class LiveHub:
         r.counts[kind] += 1
         r.last_seen = time.time()
         self.version += 1
-        self.changed.notify_all()
 
     # ------------------------------------------------------------ updates (from the bus threads)
 
@@ -203,7 +201,6 @@ class LiveHub:
             r = self._robot(name)
             r.estop = stop
             self.version += 1
-            self.changed.notify_all()
 
     # ------------------------------------------------------------ reads
 
@@ -236,10 +233,3 @@ class LiveHub:
         with self.lock:
             names = sorted(self.robots)
         return {"version": self.version, "robots": [d for d in (self.detail(n) for n in names) if d]}
-
-    def wait_change(self, version: int, timeout: float) -> int:
-        """Block (a stream's thread, never a bus thread) until the version passes ``version``."""
-        with self.lock:
-            if self.version == version:
-                self.changed.wait(timeout)
-            return self.version

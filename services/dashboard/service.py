@@ -15,8 +15,9 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from rlnav.bus import Bus, add_bus_args
+from rlnav.protocol import EvalResult
 from rlnav.runtime import stop_on_signals
-from services.dashboard import records
+from services.dashboard import crud
 from services.dashboard.auth import load_or_create_token
 from services.dashboard.config import Settings
 from services.dashboard.context import Context
@@ -59,8 +60,8 @@ def build(settings: Settings):
     live = LiveHub(settings.trail_points, settings.robot_timeout_s)
 
     def import_eval_file(eval_id: str, data: dict) -> None:
-        ev = records.EvalResult.model_validate({**data, "eval_id": eval_id})
-        writer.call(lambda c: records.store_eval(c, ev))
+        ev = EvalResult.model_validate({**data, "eval_id": eval_id})
+        writer.call(lambda c: crud.store_eval(c, ev))
 
     jobs = JobManager(writer, reader, settings.data_dir, settings.endpoints, settings.max_jobs, import_eval_file,
                       cwd=Path(__file__).resolve().parents[2], zenoh_config=settings.zenoh_config)

@@ -1,14 +1,18 @@
-"""Request bodies and response models of the REST API (every route declares its ``response_model``)."""
+"""Request bodies and response models of the REST API (every route returns one of these).
+
+A response serves what is stored as it is: an episode's fields are the protocol's record's, with the
+types but not the checks of a record that comes in over the bus.
+"""
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator
 
+from rlnav.protocol import EPISODE_SUMMARY_FIELDS, EpisodeRecord, OutcomeName
 from services.dashboard.world_view import shipped_scenarios
 
-Outcome = Literal["reached", "collision", "out_of_bounds", "timeout"]
 Coordinate = Annotated[float, Field(ge=-1e4, le=1e4, allow_inf_nan=False)]
 # Robot names become part of a Zenoh key: no '/', '*', '$' or '?' may reach the bus.
 RobotName = Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
@@ -40,21 +44,8 @@ class RunOut(BaseModel):
     success_rate_100: float | None = Field(description="share of 'reached' among the last 100 episodes")
 
 
-class EpisodeSummary(BaseModel):
-    id: int
-    run_id: str
-    episode: int
-    robot: str
-    scenario: str
-    seed: int
-    reward: float | None
-    length: int
-    outcome: Outcome
-    epsilon: float | None
-    loss: float | None
-    time_s: float
-    stamp: float
-    greedy: bool
+EpisodeSummary = create_model("EpisodeSummary", id=(int, ...), **{
+    name: (EpisodeRecord.model_fields[name].annotation, ...) for name in EPISODE_SUMMARY_FIELDS})
 
 
 class EpisodePage(BaseModel):
@@ -83,7 +74,7 @@ class Curve(BaseModel):
     episode: list[int]
     reward: list[float | None]
     moving_average: list[float | None]
-    outcome: list[Outcome]
+    outcome: list[OutcomeName]
     greedy: list[bool]
 
 
@@ -112,7 +103,7 @@ class EvaluationOut(BaseModel):
 class EvalRunOut(BaseModel):
     idx: int
     seed: int
-    outcome: Outcome
+    outcome: OutcomeName
     time_s: float | None
     path_area_m2: float | None
     path_length_m: float | None

@@ -11,10 +11,10 @@ import asyncio
 import json
 import time
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Request
 from fastapi.responses import StreamingResponse
 
-from services.dashboard.api.deps import ctx
+from services.dashboard.api.deps import ContextDep
 
 router = APIRouter(tags=["live"])
 
@@ -22,16 +22,16 @@ HEARTBEAT_S = 5.0
 
 
 @router.get("/api/live", include_in_schema=False)
-async def live(request: Request, c=Depends(ctx)):
-    period = 1.0 / c.settings.live_hz
+async def live(request: Request, ctx: ContextDep) -> StreamingResponse:
+    period = 1.0 / ctx.settings.live_hz
     stopping = request.app.state.stopping
 
     async def events():
         sent, beat = -1, time.monotonic()
         yield "retry: 1000\n\n"
         while not stopping.is_set() and not await request.is_disconnected():
-            if c.live.version != sent:
-                snap = c.live.snapshot()
+            if ctx.live.version != sent:
+                snap = ctx.live.snapshot()
                 sent = snap["version"]
                 yield f"data: {json.dumps(snap, separators=(',', ':'))}\n\n"
                 beat = time.monotonic()

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import time
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter
 
-from services.dashboard.api.deps import ctx, not_found
+from services.dashboard.api.deps import ContextDep, found
 from services.dashboard.api.schemas import Health, ScenarioOut
 from services.dashboard.db import SCHEMA_VERSION
 from services.dashboard.world_view import scenario_info, shipped_scenarios
@@ -14,21 +14,18 @@ from services.dashboard.world_view import scenario_info, shipped_scenarios
 router = APIRouter(tags=["system"])
 
 
-@router.get("/api/health", response_model=Health, summary="Liveness, database counters, dropped messages")
-def health(c=Depends(ctx)):
-    return {"status": "ok", "schema_version": SCHEMA_VERSION, "uptime_s": time.time() - c.started,
-            "connect": c.settings.endpoints, "dropped": dict(c.bus.dropped), "written": c.writer.written,
-            "write_failures": c.writer.failed, "writer_overflow": c.writer.overflow}
+@router.get("/api/health", summary="Liveness, database counters, dropped messages")
+def health(ctx: ContextDep) -> Health:
+    return Health(status="ok", schema_version=SCHEMA_VERSION, uptime_s=time.time() - ctx.started,
+                  connect=ctx.settings.endpoints, dropped=dict(ctx.bus.dropped), written=ctx.writer.written,
+                  write_failures=ctx.writer.failed, writer_overflow=ctx.writer.overflow)
 
 
-@router.get("/api/scenarios", response_model=list[ScenarioOut], summary="The shipped scenarios and their maps")
-def scenarios():
+@router.get("/api/scenarios", summary="The shipped scenarios and their maps")
+def scenarios() -> list[ScenarioOut]:
     return [scenario_info(n) for n in shipped_scenarios() if scenario_info(n)]
 
 
-@router.get("/api/scenarios/{name}", response_model=ScenarioOut, summary="One shipped scenario's map")
-def scenario(name: str):
-    info = scenario_info(name)
-    if info is None:
-        raise not_found("scenario", name)
-    return info
+@router.get("/api/scenarios/{name}", summary="One shipped scenario's map")
+def scenario(name: str) -> ScenarioOut:
+    return found(scenario_info(name), "scenario", name)
