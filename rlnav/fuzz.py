@@ -3,8 +3,8 @@
 Each payload is one of the kinds below; most start from a valid message of the key's type (the
 shared codecs in :mod:`rlnav.messages` build it) and break one part of it, so the fuzz reaches the
 decoders' field checks and not only the msgpack parser. A subscriber must drop and count every one
-of them (``bus.dropped``) and go on at its rate (DESIGN.md: "a malformed message is dropped and
-counted, never a crash").
+of them (``bus.dropped``) and go on at its rate: a malformed message is dropped and counted, never a
+crash.
 
 Use it from tests (:class:`Fuzzer`, :func:`send`) or as a process of its own::
 
@@ -26,6 +26,7 @@ import numpy as np
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, add_bus_args, connect_endpoints
+from rlnav.protocol import EpisodeRecord, EvalResult, RunStatus
 
 KINDS = ("random_bytes", "truncated", "wrong_type", "missing_field", "wrong_field_type", "non_finite",
          "huge_array", "deep_nesting", "extreme_value")
@@ -34,7 +35,7 @@ DEEP = 100_000      # nesting levels: far past msgpack's own stack limit (1024)
 
 
 def valid_templates() -> dict[str, bytes]:
-    """A valid payload per message leaf (``rlnav/<robot>/<leaf>``), built by the shared codecs."""
+    """A valid payload per message leaf (``rlnav/<robot>/<leaf>``), built by the shared codecs and records."""
     ranges = np.full(360, 3.5, dtype=np.float32)
     pts = np.column_stack([np.linspace(0, 5, 20), np.zeros(20)])
     return {
@@ -46,14 +47,15 @@ def valid_templates() -> dict[str, bytes]:
         "episode": msg.encode_episode(msg.Episode("outcome", "robot0", 3, 7, "scn1b", 1.0, "reached", 12.5)),
         "estop": msg.pack({"stop": True}),
         # the trainer's and the evaluator's records, as the dashboard stores them
-        "episodes": msg.pack({"run_id": "run1", "episode": 4, "robot": "worker0", "scenario": "scn1b", "seed": 9,
-                              "reward": 1.5, "length": 120, "outcome": "reached", "epsilon": 0.3, "loss": 0.02,
-                              "time_s": 12.0, "stamp": 1.0, "trajectory": [[0.0, 0.0, 0.0, 0.0]], "rewards": [0.1]}),
-        "status": msg.pack({"run_id": "run1", "agent": "dqn", "state": "running", "episodes": 4, "updates": 100,
-                            "transitions": 480, "dropped": 0, "stamp": 1.0}),
-        "results": msg.pack({"eval_id": "e1", "scenario": "scn1b", "planner": "dwa", "runs": [
+        "episodes": msg.pack(EpisodeRecord(
+            run_id="run1", episode=4, robot="worker0", scenario="scn1b", seed=9, reward=1.5, length=120,
+            outcome="reached", epsilon=0.3, loss=0.02, time_s=12.0, stamp=1.0, trajectory=[[0.0, 0.0, 0.0, 0.0]],
+            rewards=[0.1]).model_dump()),
+        "status": msg.pack(RunStatus(run_id="run1", agent="dqn", state="running", episodes=4, updates=100,
+                                     transitions=480, dropped=0, stamp=1.0).model_dump()),
+        "results": msg.pack(EvalResult(eval_id="e1", scenario="scn1b", planner="dwa", runs=[
             {"seed": 0, "outcome": "reached", "time_s": 12.0, "trajectory": [[0.0, 0.0, 0.0, 0.0]],
-             "planned_path": [[0.0, 0.0]], "goals": [[1.0, 0.0]]}], "summary": {}}),
+             "planned_path": [[0.0, 0.0]], "goals": [[1.0, 0.0]]}]).model_dump()),
     }
 
 

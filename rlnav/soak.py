@@ -4,8 +4,8 @@ Starts ``rlnav up`` (router, dashboard, trainer, ``--workers`` sim workers, robo
 free loopback ports with its data in a fresh folder, and reports, from the processes and the bus only:
 the resident memory (RSS) of every process at the start (after a warm-up) and at the end, the episode
 rate (the trainer's episode records, robot0's outcomes), the dropped (malformed) messages each service
-counts, and the restarts the supervisor had to make. Issue 7: memory must not grow beyond the replay
-buffer's bound.
+counts, and the restarts the supervisor had to make. Memory must not grow beyond the replay buffer's
+bound.
 """
 
 from __future__ import annotations
@@ -14,15 +14,15 @@ import collections
 import json
 import os
 import signal
-import subprocess
 import tempfile
 import time
 import urllib.request
 from pathlib import Path
 
 from rlnav import messages as msg
-from rlnav.bus import Bus, TrainerKeys
-from rlnav.procs import free_port, rlnav_argv, wait_port
+from rlnav.bus import Bus
+from rlnav.procs import Supervisor, free_port, rlnav_argv, wait_port
+from rlnav.protocol import ANY_ROBOT, TrainerKeys, robot_of
 from rlnav.runtime import atomic_write
 
 
@@ -66,8 +66,8 @@ class BusWatch:
         self.outcomes: collections.Counter = collections.Counter()   # robot -> outcome events
         self.status: dict[str, dict] = {}                              # key -> latest status map
         bus.on(TrainerKeys.episodes, msg.unpack, self._episode, maxsize=4096, keep_latest=False)
-        bus.on("rlnav/*/episode", msg.decode_episode, self._outcome, maxsize=1024, keep_latest=False)
-        for key in (TrainerKeys.status, "rlnav/*/sim/status", "rlnav/*/planner/state"):
+        bus.on(ANY_ROBOT.episode, msg.decode_episode, self._outcome, maxsize=1024, keep_latest=False)
+        for key in (TrainerKeys.status, ANY_ROBOT.sim_status, ANY_ROBOT.planner_state):
             bus.on(key, msg.unpack, self._status, maxsize=256)
 
     def _episode(self, key, rec) -> None:
@@ -78,7 +78,7 @@ class BusWatch:
 
     def _outcome(self, key, e: msg.Episode) -> None:
         if e.event == "outcome":
-            self.outcomes[key.split("/")[1]] += 1
+            self.outcomes[robot_of(key)] += 1
 
     def _status(self, key, st) -> None:
         self.status[key] = st
@@ -137,11 +137,9 @@ def run_soak(args) -> int:
     # training runs on for the whole soak (the default run ends after the config's 1,200 episodes)
     argv = rlnav_argv("up", "--listen", ep, "--port", str(http), "--workers", str(args.workers), "--data", data,
                       "--episodes", "1000000", *args.up_arg)
-    os.makedirs(data, exist_ok=True)
-    up_log = os.path.join(data, "up.log")
-    with open(up_log, "ab") as log:
-        up = subprocess.Popen(argv, start_new_session=True, stdout=log, stderr=subprocess.STDOUT,
-                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    kids = Supervisor(log_dir=data)
+    up = kids.start("up", argv, restart=False).proc
+    up_log = kids.log_path("up")
     seen: set[int] = set()
     report: dict = {"minutes": args.minutes, "workers": args.workers, "data": data}
     try:
@@ -186,13 +184,7 @@ def run_soak(args) -> int:
                 "restarts": dict(restarts), "up_alive": up.poll() is None,
             })
     finally:
-        if up.poll() is None:
-            os.killpg(up.pid, signal.SIGTERM)
-            try:
-                up.wait(30)
-            except subprocess.TimeoutExpired:
-                os.killpg(up.pid, signal.SIGKILL)
-                up.wait()
+        kids.stop_all(timeout=30)
         for pid in seen:   # nothing rlnav up started may outlive the soak
             try:
                 os.kill(pid, signal.SIGKILL)

@@ -17,8 +17,9 @@ import numpy as np
 
 from conftest import free_port, wait_port
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys, TrainerKeys
+from rlnav.bus import Bus
 from rlnav.geometry import wrap_angle
+from rlnav.protocol import RobotKeys, TrainerKeys
 from rlnav.scenario import load_scenario
 from rlnav.sim.world import LidarConfig, World
 

@@ -17,7 +17,8 @@ import pytest
 
 from dashboard_support import read_token, start_dashboard
 from rlnav import messages as m
-from rlnav.bus import EVAL_RESULTS, Bus, RobotKeys, TrainerKeys
+from rlnav.bus import Bus
+from rlnav.protocol import EVAL_RESULTS, RobotKeys, TrainerKeys
 
 RUN = "api-run"
 

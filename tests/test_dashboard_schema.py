@@ -14,7 +14,8 @@ import httpx
 
 from dashboard_support import read_token, start_dashboard
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys, TrainerKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys, TrainerKeys
 
 SCHEMATHESIS = Path(sys.executable).with_name("schemathesis")
 

@@ -1,4 +1,4 @@
-"""Fuzz every subscriber with thousands of malformed payloads over a real router (issue 7).
+"""Fuzz every subscriber with thousands of malformed payloads over a real router.
 
 No service may die, each counts what it dropped, and the loop keeps its rate: the lockstep rate of a
 scripted driver is measured before and during the fuzz in the same run.
@@ -18,7 +18,8 @@ import pytest
 from conftest import REPO, free_port, wait_port
 from rlnav import fuzz
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 
 DECODERS = {"scan": m.decode_scan, "odom": m.decode_odom, "plan": m.decode_path, "goal": m.decode_goal,
             "cmd_vel": m.decode_twist, "episode": m.decode_episode}
