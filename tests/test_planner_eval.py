@@ -9,7 +9,8 @@ import time
 import numpy as np
 
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 from tests.conftest import REPO
 
 SHORT = """\

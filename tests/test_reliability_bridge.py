@@ -29,7 +29,8 @@ import numpy as np
 import pytest
 
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 from test_bridge_ros1 import roscore, ros_python, start_py  # noqa: F401  (fixtures)
 from test_reliability_faults import Arrivals, moving, stop_after_loss, wait_for
 

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 
 
 def _scan(stamp: float) -> bytes:

@@ -13,7 +13,8 @@ import zenoh
 
 from conftest import REPO, free_port, wait_port
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 
 DEPLOY = REPO / "deploy" / "zenoh"
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")

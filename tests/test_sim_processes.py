@@ -4,7 +4,8 @@ import math
 import time
 
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 
 # Around the (1,3,1) box at the origin by its +y side, then along the path to (11, 0).
 WAYPOINTS = [(-1.4, 0.0), (-0.9, 2.1), (0.9, 2.1), (1.8, 0.0), (11.0, 0.0)]

@@ -44,8 +44,10 @@ import dataclasses
 from dataclasses import dataclass
 
 from rlnav.agent.encoding import Features, checked_fields
+from rlnav.protocol import Outcome
 
-REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = "reached", "collision", "out_of_bounds", "timeout"
+REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = (Outcome.REACHED.value, Outcome.COLLISION.value,
+                                              Outcome.OUT_OF_BOUNDS.value, Outcome.TIMEOUT.value)
 OUTCOME_OF = {"too_close": COLLISION, "off_path": OUT_OF_BOUNDS, "off_heading": OUT_OF_BOUNDS, "stalled": TIMEOUT,
               COLLISION: COLLISION, OUT_OF_BOUNDS: OUT_OF_BOUNDS, REACHED: REACHED, TIMEOUT: TIMEOUT}
 

@@ -19,10 +19,12 @@ import pybullet as pb
 from rlnav.geometry import circle_box_distance, wrap_angle
 from rlnav.messages import Odom, Scan
 from rlnav.profile import PROFILES, RobotProfile
+from rlnav.protocol import Outcome
 from rlnav.scenario import MovingBox, RunSetup, Scenario
 from rlnav import global_planner
 
-REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = "reached", "collision", "out_of_bounds", "timeout"
+REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = (Outcome.REACHED.value, Outcome.COLLISION.value,
+                                              Outcome.OUT_OF_BOUNDS.value, Outcome.TIMEOUT.value)
 
 
 @dataclass

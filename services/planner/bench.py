@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from rlnav import messages as m
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
 from rlnav.profile import PROFILES
+from rlnav.protocol import RobotKeys
 from rlnav.scenario import load_scenario
 from rlnav.control.core import PLUGINS, PlannerCore
 from rlnav.procs import Supervisor, rlnav_argv, start_router

@@ -20,9 +20,10 @@ import time
 from pathlib import Path
 
 from rlnav import messages as msg
-from rlnav.bus import EVAL_RESULTS, Bus, RobotKeys, add_bus_args
+from rlnav.bus import Bus, add_bus_args
 from rlnav.metrics import mean_std
 from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
+from rlnav.protocol import EVAL_RESULTS, OUTCOMES, RobotKeys
 from rlnav.runtime import atomic_write
 from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario, scenario_label
 from rlnav.control.core import PLUGINS
@@ -54,7 +55,7 @@ def _check(kids: Supervisor) -> None:
 
 def summarise(runs: list[dict]) -> dict:
     reached = [r for r in runs if r["outcome"] == "reached"]
-    outcomes = {o: sum(r["outcome"] == o for r in runs) for o in msg.OUTCOMES}
+    outcomes = {o: sum(r["outcome"] == o for r in runs) for o in OUTCOMES}
     return {
         "runs": len(runs), "successes": len(reached), "outcomes": outcomes, "collisions": outcomes["collision"],
         "time_s": mean_std(r["time_s"] for r in reached),

@@ -32,9 +32,10 @@ import time
 import numpy as np
 
 from rlnav import messages as msg
-from rlnav.bus import Bus, RobotKeys, TrainerKeys, add_bus_args
+from rlnav.bus import Bus, add_bus_args
 from rlnav.geometry import closest_point_on_path
 from rlnav.profile import PROFILES, get_profile
+from rlnav.protocol import RobotKeys, TrainerKeys
 from rlnav.runtime import stop_on_signals
 from rlnav.control.core import PLUGINS, PlannerCore, scan_points_world
 from rlnav import global_planner

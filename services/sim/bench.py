@@ -20,8 +20,9 @@ import time
 import numpy as np
 
 from rlnav import messages as msg
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
 from rlnav.procs import free_port, wait_port
+from rlnav.protocol import RobotKeys
 
 
 def add_sim_arguments(p) -> None:

@@ -27,7 +27,8 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
 from rlnav import messages as msg
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
 from services.bridges.bridge import Bridge
@@ -121,7 +122,7 @@ def run(args) -> int:
             bridge.tick()
             now = time.monotonic()
             if now >= next_status:
-                bus.put(f"rlnav/{args.robot}/bridge/status", msg.pack(bridge.status()))
+                bus.put(bridge.keys.bridge_status, msg.pack(bridge.status()))
                 next_status = now + 1.0
             if now >= next_check:
                 next_check = now + args.master_check

@@ -16,7 +16,8 @@ import time
 import zenoh
 
 from rlnav import messages as msg
-from rlnav.bus import Bus, RobotKeys
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
 from services.bridges.bridge import Bridge
@@ -135,7 +136,7 @@ def run(args) -> int:
             stop.wait(PERIOD_S)
             bridge.tick()
             if time.monotonic() >= next_status:
-                bus.put(f"rlnav/{args.robot}/bridge/status", msg.pack(bridge.status()))
+                bus.put(bridge.keys.bridge_status, msg.pack(bridge.status()))
                 next_status = time.monotonic() + 1.0
     finally:
         bridge.send(0.0, 0.0)
