@@ -20,7 +20,7 @@ from typing import Callable
 import zenoh
 
 from rlnav import messages as msg
-from rlnav.protocol import EVAL_RESULTS, PREFIX, RobotKeys, TrainerKeys, robot_of  # noqa: F401
+from rlnav.protocol import TrainerKeys
 from rlnav.runtime import stopping
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"

@@ -32,9 +32,10 @@ import time
 
 from rlnav.agent.config import TrainConfig
 from rlnav.agent.model import ModelError, ModelFile
-from rlnav.bus import Bus, TrainerKeys, add_bus_args
+from rlnav.bus import Bus, add_bus_args
 from rlnav.messages import DecodeError, unpack
 from rlnav.procs import free_port, rlnav_argv, wait_port
+from rlnav.protocol import TrainerKeys
 from rlnav.runtime import LineLog, set_torch_threads, stop_on_signals
 from services.trainer import wire
 from services.trainer.learning import RunFiles, TrainingRun

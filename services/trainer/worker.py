@@ -20,8 +20,9 @@ import numpy as np
 
 from rlnav.agent.config import TrainConfig
 from rlnav.agent.model import ModelError, ModelFile
-from rlnav.bus import Bus, TrainerKeys, add_bus_args
+from rlnav.bus import Bus, add_bus_args
 from rlnav.messages import DecodeError, pack, unpack
+from rlnav.protocol import TrainerKeys
 from rlnav.runtime import stop_on_signals
 from services.trainer import wire
 
