@@ -1,6 +1,7 @@
 """The model file: one msgpack document that says what it is and carries the weights (numpy only).
 
-Layout (``.rlnav``; docs/agents.md has the full field list)::
+Layout (``.rlnav``; docs/agents.md has the full field list), the envelope a training checkpoint
+shares (:func:`seal`, :func:`unseal`)::
 
     {"format": "rlnav-model", "format_version": 1, "sha256": <hex of body>, "body": <bin>}
 
@@ -200,9 +201,7 @@ class ModelFile:
 
     def to_bytes(self) -> bytes:
         self.validate()
-        body = msgpack.packb(_plain(self.body()), use_bin_type=True)
-        return msgpack.packb({"format": FORMAT, "format_version": FORMAT_VERSION,
-                              "sha256": hashlib.sha256(body).hexdigest(), "body": body}, use_bin_type=True)
+        return seal(FORMAT, FORMAT_VERSION, msgpack.packb(_plain(self.body()), use_bin_type=True))
 
     def save(self, path) -> None:
         from rlnav.runtime import atomic_write
@@ -223,19 +222,7 @@ class ModelFile:
             raise ModelError("expected bytes")
         if len(data) > MAX_MODEL_BYTES:
             raise ModelError(f"{len(data)} bytes is more than a model may be ({MAX_MODEL_BYTES})")
-        try:
-            env = msgpack.unpackb(bytes(data), raw=False)
-        except Exception as e:
-            raise ModelError(f"not a model file (truncated or not msgpack: {type(e).__name__})") from None
-        if not isinstance(env, dict) or env.get("format") != FORMAT:
-            raise ModelError(f"not an rlnav model file (format field is not {FORMAT!r})")
-        if env.get("format_version") != FORMAT_VERSION:
-            raise ModelError(f"model format version {env.get('format_version')!r}; this code reads "
-                             f"{FORMAT_VERSION}")
-        body = env.get("body")
-        if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != env.get("sha256"):
-            raise ModelError("the body does not match its sha256 digest (truncated or altered)")
-        b = msgpack.unpackb(body, raw=False)
+        b = msgpack.unpackb(unseal(bytes(data), FORMAT, FORMAT_VERSION, "model file"), raw=False)
         enc = EncodingConfig.from_dict(b["encoding"])
         m = cls(agent=b["agent"], encoding=enc, actions=ActionSet.from_dict(b["actions"]),
                 profile=RobotProfile.from_dict(b["profile"]), reward=RewardConfig.from_dict(b["reward"]),
@@ -296,6 +283,29 @@ class ModelFile:
                   f"created     {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(self.created))} UTC",
                   f"training    {self.training}", f"metrics     {self.metrics}"]
         return "\n".join(lines)
+
+
+def seal(fmt: str, version: int, body: bytes) -> bytes:
+    """The envelope of every rlnav file (a model, a checkpoint): what it is, which version of it, and
+    the sha256 of its msgpack ``body``, so a truncated or altered file is refused, never half-read."""
+    return msgpack.packb({"format": fmt, "format_version": version, "sha256": hashlib.sha256(body).hexdigest(),
+                          "body": body}, use_bin_type=True)
+
+
+def unseal(data: bytes, fmt: str, version: int, what: str) -> bytes:
+    """The body of :func:`seal`'s envelope; ModelError (naming ``what``) for anything else."""
+    try:
+        env = msgpack.unpackb(data, raw=False)
+    except Exception as e:
+        raise ModelError(f"not a {what} (truncated or not msgpack: {type(e).__name__})") from None
+    if not isinstance(env, dict) or env.get("format") != fmt:
+        raise ModelError(f"not an rlnav {what} (format field is not {fmt!r})")
+    if env.get("format_version") != version:
+        raise ModelError(f"{what} format version {env.get('format_version')!r}; this code reads {version}")
+    body = env.get("body")
+    if not isinstance(body, bytes) or hashlib.sha256(body).hexdigest() != env.get("sha256"):
+        raise ModelError(f"the {what}'s body does not match its sha256 digest (truncated or altered)")
+    return body
 
 
 def _plain(o):
