@@ -284,6 +284,25 @@ class Bus:
     def __exit__(self, *exc):
         self.close()
 
+    def declare_token(self, key: str) -> None:
+        """A Zenoh liveliness token on ``key``: subscribers of it (:meth:`liveliness`) see this session
+        alive until it closes or its process dies, and again after a router restart."""
+        self._subs.append(self.session.liveliness().declare_token(key))
+
+    def liveliness(self, key_expr: str, maxsize: int = 1024) -> queue.Queue:
+        """The liveliness tokens of ``key_expr`` as ``(key, alive)`` items for our own thread: those
+        alive now first, then each that appears (True) or goes away (False)."""
+        events: queue.Queue = queue.Queue(maxsize)
+
+        def put(sample: zenoh.Sample) -> None:
+            try:
+                events.put_nowait((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+            except queue.Full:
+                self.count_drop(key_expr, ValueError("liveliness events queue full"))
+
+        self._subs.append(self.session.liveliness().declare_subscriber(key_expr, put, history=True))
+        return events
+
 
 def run_router(listen=(DEFAULT_ENDPOINT,), stop: threading.Event | None = None) -> None:
     """A Zenoh router in this process (a zenoh-python session in router mode) until ``stop`` is set."""
