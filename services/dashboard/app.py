@@ -12,6 +12,7 @@ from fastapi.staticfiles import StaticFiles
 import rlnav
 from services.dashboard.api.routes import episodes, evaluations, jobs, live, robots, runs, system
 from services.dashboard.auth import BearerMiddleware
+from services.dashboard.context import Context
 
 STATIC = Path(__file__).resolve().parent / "static"
 
@@ -23,7 +24,7 @@ the answer is 401, before the body is read. The live view's stream is `GET /api/
 (server-sent events, not listed here)."""
 
 
-def create_app(ctx, token: str) -> FastAPI:
+def create_app(ctx: Context, token: str) -> FastAPI:
     # No Swagger UI or ReDoc pages: they load their scripts from a CDN. The document is at /openapi.json.
     app = FastAPI(title="rlnav dashboard", version=getattr(rlnav, "__version__", "0.1.0"),
                   description=DESCRIPTION, docs_url=None, redoc_url=None)

@@ -53,7 +53,7 @@ def build(settings: Settings):
     try:
         bus = Bus(connect=settings.endpoints, listen=settings.listen, mode=settings.mode,
                   config_file=settings.zenoh_config)
-    except Exception as e:  # zenoh.ZError: no router at the endpoint
+    except Exception as e:  # a Zenoh config it cannot use (a client waits for its router itself)
         raise RuntimeError(f"cannot open the Zenoh session ({', '.join(settings.endpoints)}): {e}") from None
     writer = Writer(settings.db_path, settings.writer_queue)
     reader = Reader(settings.db_path)
