@@ -143,9 +143,10 @@ def make_world(family: str, seed: int, *, size: float | None = None, boxes: int 
                   (("boxes", fam.boxes), ("posts", fam.posts), ("walkers", fam.walkers))}
         counts.update({k: v for k, v in (("boxes", boxes), ("posts", posts), ("walkers", walkers)) if v is not None})
         try:
-            layout = parse_scenario(_data(draft, name, "", runs, 1.0))
-            if not add_extras(draft, rng, footprint_path(layout), still(layout), **counts):
-                raise _Rejected("no room for the extras")
+            if any(counts.values()):
+                layout = parse_scenario(_data(draft, name, "", runs, 1.0))
+                if not add_extras(draft, rng, footprint_path(layout), still(layout), **counts):
+                    raise _Rejected("no room for the extras")
             sc = parse_scenario(_data(draft, name, "", runs, 1.0))
             length = path_length(footprint_path(sc))
             _check_walkers(sc)
