@@ -7,7 +7,7 @@ from rlnav.cli import main
 from rlnav.scenario import load_scenario, parse_scenario
 from rlnav.sim.world import World
 from rlnav.worlds.families import FAMILIES, WALKER_SPEED
-from rlnav.worlds.make import SPLITS, TEST_ONLY, _check_walkers, _Rejected, footprint_path, make_world, split_of
+from rlnav.worlds.make import SPLITS, TEST_ONLY, check_walkers, Rejected, footprint_path, make_world, split_of
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -51,25 +51,25 @@ def _corridor(gap: float, walker=None) -> dict:
 def test_the_footprint_passes_a_gap_it_fits_and_not_one_it_does_not():
     path = footprint_path(parse_scenario(_corridor(0.30)))
     assert abs(path[np.argmin(np.abs(path[:, 0] - 2.0)), 1]) < 0.15
-    with pytest.raises(_Rejected, match="no way for the robot's footprint"):
+    with pytest.raises(Rejected, match="no way for the robot's footprint"):
         footprint_path(parse_scenario(_corridor(0.20)))          # narrower than the Burger (0.21 m)
     d = _corridor(0.30)
     d["obstacles"] = [{"size": [0.3, 0.3, 1.0], "position": [3.5, -0.6]}]
-    with pytest.raises(_Rejected, match="start or goal on an obstacle"):
+    with pytest.raises(Rejected, match="start or goal on an obstacle"):
         footprint_path(parse_scenario(d))
     # A walker moves, so it never closes the gap for good; standing still, the same box does.
     box = {"size": [0.4, 0.4, 1.0], "position": [2.0, 0.0]}
     footprint_path(parse_scenario(_corridor(0.30, {**box, "motion": {"axis": "x", "range": [1.5, 2.5], "speed": 0.5}})))
-    with pytest.raises(_Rejected):
+    with pytest.raises(Rejected):
         footprint_path(parse_scenario(_corridor(0.30, box)))
 
 
 def test_a_walker_never_sweeps_over_the_start():
     walker = {"size": [0.4, 0.4, 1.0], "position": [[0.5, 3.5], 0.3], "motion": {"axis": "x", "range": [0.5, 3.5], "speed": 0.8}}
-    with pytest.raises(_Rejected, match="walker"):
-        _check_walkers(parse_scenario(_corridor(0.3, walker)))
+    with pytest.raises(Rejected, match="walker"):
+        check_walkers(parse_scenario(_corridor(0.3, walker)))
     walker["position"][1] = -0.3
-    _check_walkers(parse_scenario(_corridor(0.3, walker)))
+    check_walkers(parse_scenario(_corridor(0.3, walker)))
 
 
 def test_rejected_draws_are_counted_and_the_kept_world_passes():

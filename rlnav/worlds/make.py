@@ -40,8 +40,8 @@ class WorldError(ValueError):
     """Bad options: one line for the user."""
 
 
-class _Rejected(Exception):
-    pass
+class Rejected(Exception):
+    """A draw that fails a check; its message is the reason counted."""
 
 
 def get_family(name: str) -> Family:
@@ -65,21 +65,22 @@ def still(sc: Scenario) -> list[Wall]:
 
 def footprint_path(sc: Scenario) -> np.ndarray:
     """The robot's way from the start through every goal around the walls and the boxes that stand
-    still (walkers move out of the way); raises _Rejected with the reason where there is none."""
+    still (walkers move out of the way); raises Rejected with the reason where there is none."""
     grid = GridMap(sc.bounds, still(sc), inflation=FOOTPRINT, resolution=RES)
     points = [tuple(sc.start[:2])] + [tuple(g) for g in sc.goals]
     (x0, y0), (x1, y1) = sc.bounds
     for p in points:
         if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1) or grid.occ[grid.cell(p)]:
-            raise _Rejected("start or goal on an obstacle")
+            raise Rejected("start or goal on an obstacle")
     try:
         legs = [astar(grid, a, b) for a, b in zip(points[:-1], points[1:])]
     except NoPathError:
-        raise _Rejected("no way for the robot's footprint") from None
+        raise Rejected("no way for the robot's footprint") from None
     return np.concatenate([legs[0]] + [leg[1:] for leg in legs[1:]])
 
 
-def _check_walkers(sc: Scenario) -> None:
+def check_walkers(sc: Scenario) -> None:
+    """No walker's sweep comes near the robot's body at its start (it could not get out of the way)."""
     x, y = sc.start[:2]
     for o in sc.obstacles:
         if o.motion is None:
@@ -91,7 +92,7 @@ def _check_walkers(sc: Scenario) -> None:
         size = list(o.size[:2])
         size[ax] += hi - lo
         if circle_box_distance(x, y, RADIUS, c[0], c[1], size[0], size[1]) < WALKER_CLEARANCE:
-            raise _Rejected("a walker's sweep over the start")
+            raise Rejected("a walker's sweep over the start")
 
 
 class _Flow(dict):
@@ -146,16 +147,16 @@ def make_world(family: str, seed: int, *, size: float | None = None, boxes: int 
             if any(counts.values()):
                 layout = parse_scenario(_data(draft, name, "", runs, 1.0))
                 if not add_extras(draft, rng, footprint_path(layout), still(layout), **counts):
-                    raise _Rejected("no room for the extras")
+                    raise Rejected("no room for the extras")
             sc = parse_scenario(_data(draft, name, "", runs, 1.0))
             length = path_length(footprint_path(sc))
-            _check_walkers(sc)
+            check_walkers(sc)
             points = [tuple(sc.start[:2])] + [tuple(g) for g in sc.goals]
             try:
                 global_planner.plan(sc.global_planner, sc.bounds, sc.walls, points, inflation=RADIUS)
             except NoPathError:
-                raise _Rejected("no global plan on the map") from None
-        except _Rejected as e:
+                raise Rejected("no global plan on the map") from None
+        except Rejected as e:
             rejected[str(e)] += 1
             continue
         split = split_of(family, seed)
