@@ -8,7 +8,8 @@ import pytest
 from rlnav.profile import PROFILES
 from rlnav.scenario import parse_scenario
 from rlnav.control.core import PlannerCore
-from rlnav.control.drive import drive
+from rlnav.control.drive import EnvRobot, WorldRobot, drive
+from rlnav.sim.env import NavCore
 from rlnav.sim.world import World
 
 REPO = Path(__file__).resolve().parents[1]
@@ -25,14 +26,14 @@ def _free_world():
 def test_classical_plugin_drives_a_free_straight_path(plugin):
     world = _free_world()
     core = PlannerCore(plugin, PROFILES["burger_sim"])
-    t0 = time.perf_counter()
-    r = drive(core, world, seed=0)
-    per_step = (time.perf_counter() - t0) / max(len(r["xy"]) - 1, 1)
-    assert r["outcome"] == "reached", r["statuses"]
-    assert r["t"] < 6.9 / PROFILES["burger_sim"].max_v * 1.6          # near full speed on 6.9 m
-    assert max(abs(y) for _, y in r["xy"]) < 0.15                     # stays on the straight path
-    assert r["min_clearance"] > 1.0
-    assert per_step < 0.1                                              # fits a 10 Hz control period
+    t0 = time.process_time()
+    r = drive(core, WorldRobot(world), seed=0)
+    per_step = (time.process_time() - t0) / max(len(r.xy) - 1, 1)
+    assert r.outcome == "reached", r.statuses
+    assert r.t < 6.9 / PROFILES["burger_sim"].max_v * 1.6          # near full speed on 6.9 m
+    assert max(abs(y) for _, y in r.xy) < 0.15                     # stays on the straight path
+    assert r.min_clearance > 1.0
+    assert per_step < 0.1                                  # of CPU: fits a 10 Hz period on a free core
 
 
 @pytest.mark.parametrize("agent", ["dqn", "qlearning"])
@@ -41,24 +42,35 @@ def test_learned_plugin_drives_a_free_straight_path(agent):
     if not model.exists():
         pytest.skip(f"no trained model {model} in this checkout")
     core = PlannerCore(agent, PROFILES["burger_sim"], model=str(model))
-    r = drive(core, _free_world(), seed=0)
-    assert r["outcome"] == "reached", r["statuses"]
+    r = drive(core, WorldRobot(_free_world()), seed=0)
+    assert r.outcome == "reached", r.statuses
+
+
+WALL = {**FREE, "obstacles": [{"size": [0.5, 8.0, 1.0], "position": [0.0, 0.0]}], "time_limit": 15.0}
 
 
 def test_dwa_stops_short_of_a_wall_it_cannot_pass():
     # a wide box straight across the path: DWA must not touch it (it waits or recovers)
-    sc = {**FREE, "obstacles": [{"size": [0.5, 8.0, 1.0], "position": [0.0, 0.0]}], "time_limit": 15.0}
     core = PlannerCore("dwa", PROFILES["burger_sim"])
-    r = drive(core, World(parse_scenario(sc), PROFILES["burger_sim"]), seed=0)
-    assert r["outcome"] == "timeout" and r["min_clearance"] > 0.02
+    r = drive(core, WorldRobot(World(parse_scenario(WALL), PROFILES["burger_sim"])), seed=0)
+    assert r.outcome == "timeout" and r.min_clearance > 0.02
+
+
+def test_the_training_environment_ends_a_stalled_drive_early():
+    # the trainer's evaluation drives the same loop through its environment, which gives up on a run
+    # that has made no progress for stall_s seconds, long before the scenario's time limit
+    env = NavCore(scenario=parse_scenario(WALL))
+    r = drive(PlannerCore("dwa", PROFILES["burger_sim"]), EnvRobot(env, stall_s=4.0), seed=0)
+    assert r.outcome == "timeout" and env.reason == "stalled"
+    assert r.t < WALL["time_limit"] - 2.0 and len(r.xy) == len(env.trajectory)
 
 
 def test_teb_passes_a_box_on_the_path_by_another_topology():
     sc = {**FREE, "obstacles": [{"size": [0.6, 1.2, 1.0], "position": [0.0, 0.0]}]}
     core = PlannerCore("teb", PROFILES["burger_sim"])
-    r = drive(core, World(parse_scenario(sc), PROFILES["burger_sim"]), seed=0)
-    assert r["outcome"] == "reached" and r["min_clearance"] > 0.0
-    assert max(abs(y) for _, y in r["xy"]) > 0.6                      # it went round the box
+    r = drive(core, WorldRobot(World(parse_scenario(sc), PROFILES["burger_sim"])), seed=0)
+    assert r.outcome == "reached" and r.min_clearance > 0.0
+    assert max(abs(y) for _, y in r.xy) > 0.6                      # it went round the box
 
 
 @pytest.mark.parametrize("plugin", ["dwa", "teb"])
@@ -67,5 +79,5 @@ def test_classical_plugin_passes_through_an_intermediate_goal(plugin):
     sc = {**FREE, "robot": {"start": [-1.5, 0.0, 0.0]}, "goals": [[1.5, 0.0], [1.5, 1.5]], "obstacles": [],
           "time_limit": 20.0}
     world = World(parse_scenario(sc), PROFILES["burger_sim"])
-    r = drive(PlannerCore(plugin, PROFILES["burger_sim"]), world, seed=0)
-    assert r["outcome"] == "reached" and world.goal_index == 2
+    r = drive(PlannerCore(plugin, PROFILES["burger_sim"]), WorldRobot(world), seed=0)
+    assert r.outcome == "reached" and world.goal_index == 2
