@@ -263,6 +263,30 @@ class Bus:
         t.start()
         self._threads.append(t)
 
+    def serve_latest(self, key: str, latest: Callable[[], bytes | None]) -> None:
+        """Answer a ``get`` on ``key`` with ``latest()``, the payload last published there (nothing while
+        it is None), so that a late joiner asks for the state instead of waiting for it to be sent again."""
+        def reply(query: zenoh.Query) -> None:
+            payload = latest()
+            if payload is not None:
+                query.reply(key, payload)
+
+        self._subs.append(self.session.declare_queryable(key, reply))
+
+    def get_latest(self, key: str, timeout: float = 1.0) -> list[tuple[str, bytes]]:
+        """``(key, payload)`` of each answer to a ``get`` on ``key`` within ``timeout`` seconds (``[]``
+        when none answers); a payload too big for ``key`` is counted as dropped, like a sample's."""
+        out, limit = [], max_payload_bytes(key)
+        for reply in self.session.get(key, timeout=timeout):
+            if reply.ok is None:
+                continue
+            k = str(reply.ok.key_expr)
+            if len(reply.ok.payload) > limit:
+                self.count_drop(k, ValueError(f"payload of {len(reply.ok.payload)} bytes exceeds {limit}"))
+            else:
+                out.append((k, reply.ok.payload.to_bytes()))
+        return out
+
     def count_drop(self, key: str, err: Exception) -> None:
         self.dropped[key] += 1
         n = self.dropped[key]

@@ -62,6 +62,7 @@ class Odom:
     w: float = 0.0                # yaw rate
     frame_id: str = "odom"
     child_frame_id: str = "base_footprint"
+    run: int | None = None        # lockstep: the run (of the episode events) this state belongs to
 
 
 @dataclass
@@ -84,6 +85,7 @@ class Goal:
 class Twist:
     v: float = 0.0                # linear.x
     w: float = 0.0                # angular.z
+    stamp: float | None = None    # lockstep: the stamp of the state (odom and scan) it answers
 
 
 @dataclass
@@ -251,6 +253,7 @@ def encode_odom(o: Odom) -> bytes:
                  "covariance": [0.0] * 36},
         "twist": {"twist": {"linear": _vec3(o.v), "angular": _vec3(0.0, 0.0, o.w)},
                   "covariance": [0.0] * 36},
+        **({} if o.run is None else {"run": int(o.run)}),
     })
 
 
@@ -262,10 +265,13 @@ def decode_odom(data: bytes) -> Odom:
     child = m.get("child_frame_id", "base_footprint")
     if not isinstance(child, str):
         raise DecodeError("child_frame_id is not a string")
+    run = m.get("run")
+    if run is not None and (isinstance(run, bool) or not isinstance(run, int)):
+        raise DecodeError("field 'run' is not an integer")
     return Odom(stamp=_stamp(m), x=_num(pos, "x"), y=_num(pos, "y"),
                 yaw=quat_to_yaw(_get(pose, "orientation")),
                 v=_num(_get(twist, "linear"), "x"), w=_num(_get(twist, "angular"), "z"),
-                frame_id=_frame(m, "odom"), child_frame_id=child)
+                frame_id=_frame(m, "odom"), child_frame_id=child, run=run)
 
 
 # ---------------------------------------------------------------- PoseStamped / Path
@@ -312,14 +318,18 @@ def decode_path(data: bytes) -> Path:
 
 
 def encode_twist(t: Twist) -> bytes:
-    return pack({"linear": _vec3(t.v), "angular": _vec3(0.0, 0.0, t.w)})
+    m = {"linear": _vec3(t.v), "angular": _vec3(0.0, 0.0, t.w)}
+    if t.stamp is not None:
+        m["header"] = header(t.stamp, "base_footprint")
+    return pack(m)
 
 
 def decode_twist(data: bytes) -> Twist:
     """Decode a cmd_vel. Non-finite values are *not* refused here: the receiver must stop on them."""
     m = unpack(data)
     return Twist(v=_num(_get(m, "linear"), "x", finite=False),
-                 w=_num(_get(m, "angular"), "z", finite=False))
+                 w=_num(_get(m, "angular"), "z", finite=False),
+                 stamp=_stamp(m) if "header" in m else None)
 
 
 # ---------------------------------------------------------------- Episode events

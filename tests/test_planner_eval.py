@@ -127,30 +127,85 @@ def test_planner_service_real_time_stale_estop_and_malformed(router, procs):
         assert procs.procs[-1].poll() is None       # still running
 
 
-def test_planner_service_lockstep_answers_each_new_scan_once(router, procs):
+def _twists(box):
+    return [m.decode_twist(p) for _, p in box.drain()]
+
+
+def test_planner_service_lockstep_answers_each_new_state_once_with_its_stamp(router, procs):
     keys = RobotKeys("robot1")
     with Bus(connect=[router]) as bus:
         cmds = bus.inbox(keys.cmd_vel, maxsize=256, keep_latest=False)
         procs.start("planner", "--planner", "dwa", "--lockstep", "--robot", "robot1", "--connect", router)
         plan = m.encode_path(m.Path(stamp=0.0, points=np.column_stack([np.linspace(0, 5, 26), np.zeros(26)])))
-        # wait for the planner to answer, then step a fake clock
-        t, answered = 0.0, 0
-        end = time.time() + 20
-        while answered == 0 and time.time() < end:
+        # the same state until the planner is up and answers it: once, however long it stays the latest
+        got, end = [], time.time() + 20
+        while not got and time.time() < end:
             bus.put(keys.plan, plan)
-            bus.put(keys.odom, _odom(t))
-            bus.put(keys.scan, _scan(t))
-            answered = len(cmds.drain())
+            bus.put(keys.odom, _odom(0.0))
+            bus.put(keys.scan, _scan(0.0))
             time.sleep(0.3)
-        assert answered >= 1
+            got = _twists(cmds)
+        for _ in range(5):
+            bus.put(keys.odom, _odom(0.0))
+            bus.put(keys.scan, _scan(0.0))
+            time.sleep(0.3)
+        got += _twists(cmds)
+        assert [t.stamp for t in got] == [0.0]
         for i in range(1, 21):
             bus.put(keys.odom, _odom(i * 0.1, x=0.01 * i))
             bus.put(keys.scan, _scan(i * 0.1))
             time.sleep(0.03)
-        time.sleep(0.3)
-        got = [m.decode_twist(p) for _, p in cmds.drain()]
-        assert len(got) == 20
+        # a scan whose odom comes later is answered once its odom is in, not before
+        bus.put(keys.scan, _scan(2.1))
+        time.sleep(0.5)
+        got = _twists(cmds)
+        bus.put(keys.odom, _odom(2.1, x=0.21))
+        time.sleep(0.5)
+        late = _twists(cmds)
+        assert [round(t.stamp, 6) for t in got] == [round(0.1 * i, 6) for i in range(1, 21)]
         assert got[-1].v > 0.0
+        assert [round(t.stamp, 6) for t in late] == [2.1]
+
+
+def _start(run, stamp, goal):
+    """The sim's start of a run: a straight plan from the origin to ``goal``."""
+    pts = np.linspace((0.0, 0.0), goal, 21)
+    return m.encode_episode(m.Episode(event="start", robot="robot3", run=run, seed=run, scenario="x", stamp=stamp,
+                                      extra={"goals": [list(goal)], "start": [0.0, 0.0, 0.0],
+                                             "plan": pts.tolist()}))
+
+
+def test_planner_service_lockstep_answers_a_state_only_with_the_plan_of_its_run(router, procs):
+    """A state that says its run is answered once the start of that run is in, whichever came first,
+    and by that run's plan: ahead for run 0, a turn to the left for run 1."""
+    keys = RobotKeys("robot3")
+
+    def state(stamp, run):
+        bus.put(keys.odom, m.encode_odom(m.Odom(stamp=stamp, x=0.0, y=0.0, yaw=0.0, run=run)))
+        bus.put(keys.scan, _scan(stamp))
+
+    with Bus(connect=[router]) as bus:
+        cmds = bus.inbox(keys.cmd_vel, maxsize=256, keep_latest=False)
+        states = bus.inbox(keys.planner_state, maxsize=16)
+        procs.start("planner", "--planner", "dwa", "--lockstep", "--robot", "robot3", "--connect", router)
+        assert states.get(timeout=30) is not None               # it is up
+        time.sleep(0.5)
+        state(0.0, run=0)
+        time.sleep(1.0)
+        assert _twists(cmds) == []                              # its run's start is not in yet
+        bus.put(keys.episode, _start(0, 0.0, (5.0, 0.0)), reliable=True)
+        first = cmds.get(timeout=5)
+        assert first is not None
+        ahead = m.decode_twist(first[1])
+        state(7.0, run=1)
+        time.sleep(1.0)
+        assert _twists(cmds) == []
+        bus.put(keys.episode, _start(1, 7.0, (0.0, 5.0)), reliable=True)
+        second = cmds.get(timeout=5)
+        assert second is not None
+        left = m.decode_twist(second[1])
+        assert (ahead.stamp, left.stamp) == (0.0, 7.0)
+        assert ahead.v > 0.0 and abs(ahead.w) < 0.05 and left.w > 0.2, (ahead, left)
 
 
 def test_planner_service_loads_new_weights_and_refuses_the_wrong_ones(router, procs, tmp_path):

@@ -40,6 +40,9 @@ def test_scripted_client_drives_scn1c_through_zenoh_lockstep(router, procs):
                 e = m.decode_episode(payload)
                 if e.event == "outcome":
                     outcome, record = e.outcome, e.extra["record"]
+            if item is None and not stamps:
+                item = next(iter(bus.get_latest(keys.scan)), None)     # its first scan came before us
+                odom = next((m.decode_odom(p) for _, p in bus.get_latest(keys.odom)), odom)
             if item is None or odom is None:
                 continue
             scan = m.decode_scan(item[1])
@@ -50,8 +53,8 @@ def test_scripted_client_drives_scn1c_through_zenoh_lockstep(router, procs):
         assert outcome == "reached", (outcome, n, odom)
         plan = m.decode_path(plans.get(timeout=2)[1])
         assert abs(plan.points[-1][0] - 11.0) < 1e-6 and abs(plan.points[0][0] + 3.9) < 1e-6
-        # lockstep: scans stamped with simulated time, 0.1 s apart
-        steps = [b - a for a, b in zip(stamps, stamps[1:]) if b != a]
+        # lockstep: scans stamped with simulated time, 0.1 s apart, each once
+        steps = [b - a for a, b in zip(stamps, stamps[1:])]
         assert [round(s, 6) for s in steps[:50]] == [0.1] * 50
         assert record["outcome"] == "reached" and record["min_clearance_m"] > 0
         assert record["time_s"] > 14.9 / 1.0 and record["path_area_m2"] > 2.0
@@ -84,3 +87,49 @@ def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
                 break
         else:
             raise AssertionError("sim did not count the dropped messages")
+
+
+def _latest(bus, key, timeout=30.0):
+    """The sim's answer to a get on ``key`` (once the sim is up)."""
+    end = time.time() + timeout
+    while time.time() < end:
+        got = bus.get_latest(key)
+        if got:
+            return got[0][1]
+        time.sleep(0.2)
+    raise AssertionError(f"no answer to a get on {key}")
+
+
+def test_lockstep_sim_steps_only_on_a_command_for_its_latest_state(router, procs):
+    keys = RobotKeys("robot5")
+    with Bus(connect=[router]) as bus:
+        scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
+        status = bus.inbox(keys.sim_status, maxsize=4)
+        procs.start("sim", "--scenario", "scn1b", "--lockstep", "--robot", "robot5", "--connect", router)
+        # a client that joins late asks: the run's start (plan and goals), its first odom and scan
+        start = m.decode_episode(_latest(bus, keys.episode))
+        odom, scan = m.decode_odom(_latest(bus, keys.odom)), m.decode_scan(_latest(bus, keys.scan))
+        assert start.event == "start" and start.run == 0 and odom.run == 0
+        assert start.stamp == odom.stamp == scan.stamp == 0.0
+        assert len(start.extra["plan"]) > 10 and start.extra["goals"] == [[4.0, 0.0]]
+        scans.drain()
+
+        def step_with(stamp):
+            bus.put(keys.cmd_vel, m.encode_twist(m.Twist(0.5, 0.0, stamp=stamp)))
+            it = scans.get(timeout=1.0)
+            return None if it is None else m.decode_scan(it[1]).stamp
+
+        assert step_with(0.3) is None                  # a command for another state: ignored
+        assert step_with(0.0) == 0.1                   # for the latest: one period
+        assert step_with(0.0) is None                  # the same command again: ignored
+        assert step_with(0.1) == 0.2
+        assert m.decode_scan(_latest(bus, keys.scan)).stamp == 0.2
+        moved = m.decode_odom(_latest(bus, keys.odom))
+        assert moved.stamp == 0.2 and moved.x > odom.x and moved.run == 0
+        end = time.time() + 5
+        while time.time() < end:
+            it = status.get(timeout=1.5)
+            if it and m.unpack(it[1])["ignored_cmds"] == 2:
+                break
+        else:
+            raise AssertionError("the sim did not count the two ignored commands")

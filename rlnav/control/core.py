@@ -296,14 +296,20 @@ class PlannerCore:
         self.plugin.set_plan(pts, goals)
         self.reset()
 
+    def replace_plan(self, points) -> None:
+        """Another path to the same goals (a replan): the goals reached stay reached, and the robot
+        drives on from its current velocity."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(pts) == 0:
+            raise ValueError("empty plan")
+        self.plan = pts
+        self.plugin.set_plan(pts, self.goals[self.goal_checker.index:])
+
     def reset(self) -> None:
         self.plugin.reset()
         self.progress.reset()
         self.recovery.active = False
         self.smoother.last = (0.0, 0.0)
-
-    def clear_plan(self) -> None:
-        self.plan, self.goals = None, []
 
     def set_estop(self, stop: bool) -> None:
         self.estop = bool(stop)
@@ -317,7 +323,8 @@ class PlannerCore:
 
     # ------------------------------------------------------------ the decision
 
-    def _stop(self, status: str) -> tuple[float, float, str]:
+    def halt(self, status: str) -> tuple[float, float, str]:
+        """Stop now, unsmoothed (as an e-stop), and start again from rest: ``(0, 0, status)``."""
         self.status, self.last_cmd = status, (0.0, 0.0)
         self.smoother.last = (0.0, 0.0)
         return 0.0, 0.0, status
@@ -327,23 +334,23 @@ class PlannerCore:
         """One control decision: ``(v, w, status)``."""
         if self.estop:
             self.progress.reset()
-            return self._stop("estop")
+            return self.halt("estop")
         if scan is None or pose is None:
             self.progress.reset()
-            return self._stop("no_data")
+            return self.halt("no_data")
         scan_stamp = scan.stamp if scan_stamp is None else scan_stamp
         odom_stamp = now if odom_stamp is None else odom_stamp
         if now - scan_stamp > self.p.stale_after or now - odom_stamp > self.p.stale_after:
             self.progress.reset()
-            return self._stop("stale")
+            return self.halt("stale")
         if self.plan is None:
             self.progress.reset()
-            return self._stop("idle")
+            return self.halt("idle")
         x, y, yaw = map(float, pose)
         index = self.goal_checker.index
         if self.goal_checker.update(x, y):
             self.progress.reset()
-            return self._stop("arrived")
+            return self.halt("arrived")
         if self.goal_checker.index != index:      # an intermediate goal reached: steer for the next
             self.plugin.set_plan(self.plan, self.goals[self.goal_checker.index:])
 
@@ -367,7 +374,7 @@ class PlannerCore:
             except Exception as e:   # a plugin fault stops the robot, never the server
                 self.plugin_errors += 1
                 self.last_error = f"{type(e).__name__}: {e}"
-                return self._stop("plugin_error")
+                return self.halt("plugin_error")
 
         v, w = self.profile.clamp(v, w)
         if self.p.smoother:
@@ -378,6 +385,3 @@ class PlannerCore:
         self.smoother.last = (v, w)
         self.status, self.last_cmd = status, (v, w)
         return v, w, status
-
-    def distance_to_plan(self, x: float, y: float) -> float:
-        return closest_point_on_path(self.plan, (x, y))[0] if self.plan is not None else math.inf

@@ -7,7 +7,6 @@ import math
 from rlnav.metrics import run_metrics
 from rlnav.sim.world import World
 
-LOCKSTEP_IDLE_S = 0.5      # lockstep: repeat the last scan after this much wall time without cmd_vel
 CMD_TIMEOUT_S = 0.5        # real time: the base stops when commands stop (motor-controller watchdog)
 
 

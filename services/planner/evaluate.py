@@ -100,7 +100,6 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
             if replan:
                 pargs.append("--replan")
             kids.start("planner", rlnav_argv(*pargs), restart=False)
-            time.sleep(0.5)    # let the planner subscribe before the first scan
             kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n),
                                          "--seed", str(seed), "--profile", profile, *common), restart=False)
             steps = sc.time_limit / 0.1

@@ -104,22 +104,26 @@ def _kill(*ps):
 
 
 def _lockstep_client(bus: Bus, steps: int) -> float:
+    """Answers each state with a command that carries its stamp, as a lockstep client does; a state it
+    did not get (the first, published before this client subscribed, or a lost one) it asks for."""
     keys = RobotKeys("bench")
     scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
-    if scans.get(timeout=30) is None:
+    end = time.monotonic() + 30
+    first = []
+    while not first and time.monotonic() < end:
+        first = bus.get_latest(keys.scan)
+    if not first:
         raise RuntimeError("no scan from the sim")
-    cmd = msg.encode_twist(msg.Twist(0.3, 0.2))
-    scans.drain()
-    bus.put(keys.cmd_vel, cmd)
+    stamp = msg.decode_scan(first[0][1]).stamp
     n, t0 = 0, time.perf_counter()
     while n < steps:
-        item = scans.get(timeout=2.0)
-        if item is None:  # the sim's idle repeat would have come; re-kick
-            bus.put(keys.cmd_vel, cmd)
-            continue
-        msg.decode_scan(item[1])
-        bus.put(keys.cmd_vel, cmd)
-        n += 1
+        bus.put(keys.cmd_vel, msg.encode_twist(msg.Twist(0.3, 0.2, stamp=stamp)))
+        item = scans.get(timeout=2.0) or next(iter(bus.get_latest(keys.scan)), None)
+        if item is None:
+            raise RuntimeError(f"the sim stopped answering after {n} steps")
+        new = msg.decode_scan(item[1]).stamp
+        n += new != stamp
+        stamp = new
     return n / (time.perf_counter() - t0)
 
 

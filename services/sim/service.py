@@ -3,6 +3,12 @@
 Publishes ``odom``, ``scan``, ``plan``, ``goal`` (1 Hz and on change), ``episode`` events and the
 ground truth ``truth`` (pose and boxes, for evaluation and the dashboard); obeys ``cmd_vel``. A goal
 published on ``rlnav/<robot>/goal`` by anyone else replaces the current run's goal (planned anew).
+A ``get`` on ``odom``, ``scan`` or ``episode`` answers with the latest odom, scan or run start, so a
+client that joins late, or lost a sample, asks rather than waits.
+
+In lockstep only a command for the latest state advances the world, one period: a command that says
+which state it answers (``header.stamp``) and names another is ignored and counted, so no answer can
+be taken twice or for the wrong state, however late it comes.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from rlnav.profile import PROFILES, get_profile
 from rlnav.protocol import RobotKeys
 from rlnav.runtime import stop_on_signals
 from rlnav.scenario import RunSetup, ScenarioError, load_scenario
-from rlnav.sim.run import CMD_TIMEOUT_S, LOCKSTEP_IDLE_S, RunRecorder
+from rlnav.sim.run import CMD_TIMEOUT_S, RunRecorder
 from rlnav.sim.world import LidarConfig, Perturbation, World
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz (Zenoh does not latch)
@@ -41,8 +47,12 @@ class SimNode:
         self.lockstep = False
         self._last_plan_pub = -math.inf
         self._goal_box = bus.inbox(self.keys.goal, maxsize=4, remote_only=True)
-        self.last_scan_bytes = b""
+        self.state_stamp: float | None = None    # the stamp of the latest odom and scan
+        self.ignored_cmds = 0                    # lockstep: commands for another state than the latest
         self.steps = 0
+        self.latest: dict[str, bytes] = {}       # key -> the payload a get answers with
+        for key in (self.keys.odom, self.keys.scan, self.keys.episode):
+            bus.serve_latest(key, lambda key=key: self.latest.get(key))
 
     # ------------------------------------------------------------ publishing
 
@@ -56,11 +66,16 @@ class SimNode:
         self.bus.put(self.keys.goal, msg.encode_goal(Goal(stamp=st, x=gx, y=gy)))
         self._last_plan_pub = time.monotonic()
 
+    def _put_latest(self, key: str, payload: bytes, reliable: bool = False) -> None:
+        self.latest[key] = payload
+        self.bus.put(key, payload, reliable=reliable)
+
     def publish_state(self) -> None:
-        st = self.stamp()
-        self.bus.put(self.keys.odom, msg.encode_odom(self.world.odom(st)))
-        self.last_scan_bytes = msg.encode_scan(self.world.scan(st))
-        self.bus.put(self.keys.scan, self.last_scan_bytes)
+        st = self.state_stamp = self.stamp()
+        odom = self.world.odom(st)
+        odom.run = self.run_index
+        self._put_latest(self.keys.odom, msg.encode_odom(odom))
+        self._put_latest(self.keys.scan, msg.encode_scan(self.world.scan(st)))
         self.bus.put(self.keys.truth, msg.pack({**self.world.truth(), "stamp": st}))
 
     def maybe_republish(self) -> None:
@@ -68,7 +83,8 @@ class SimNode:
             self.publish_plan_goal()
             self.bus.put(self.keys.sim_status,
                          msg.pack({"dropped": dict(self.bus.dropped), "steps": self.steps, "run": self.run_index,
-                                   "lockstep": self.lockstep, "scenario": self.world.scenario.name}),
+                                   "lockstep": self.lockstep, "scenario": self.world.scenario.name,
+                                   "ignored_cmds": self.ignored_cmds}),
                          reliable=True)
 
     def episode(self, event: str, **extra) -> None:
@@ -76,7 +92,10 @@ class SimNode:
         e = Episode(event=event, robot=self.robot, run=self.run_index, seed=w.seed,
                     scenario=w.scenario.name, stamp=self.stamp(), outcome=w.outcome if event == "outcome" else None,
                     time_s=w.t if event == "outcome" else None, extra=extra)
-        self.bus.put(self.keys.episode, msg.encode_episode(e), reliable=True)
+        payload = msg.encode_episode(e)
+        if event == "start":
+            self.latest[self.keys.episode] = payload
+        self.bus.put(self.keys.episode, payload, reliable=True)
 
     # ------------------------------------------------------------ runs
 
@@ -88,7 +107,9 @@ class SimNode:
         self.world = self.worlds[self.run_index % len(self.worlds)]
         self.world.reset(seed)
         self.recorder = RunRecorder(self.world)
-        self.episode("start", goals=[list(g) for g in self.world.goals], start=list(self.world.setup.start))
+        # everything a planner needs to answer the run's states: they say which run they belong to
+        self.episode("start", goals=[list(g) for g in self.world.goals], start=list(self.world.setup.start),
+                     plan=self.world.plan.tolist())
         self.publish_plan_goal()
         self.publish_state()
         return True
@@ -136,22 +157,21 @@ class SimNode:
 
     # ------------------------------------------------------------ clocks
 
+    def answers_latest(self, cmd: Twist) -> bool:
+        """A command for the latest state; one that does not say which state it answers is taken for
+        it (a client that answers each new scan once)."""
+        return cmd.stamp is None or msg.stamp_to_dict(cmd.stamp) == msg.stamp_to_dict(self.state_stamp)
+
     def run_lockstep(self, stop) -> None:
         self.lockstep = True
         cmd_box = self.bus.inbox(self.keys.cmd_vel, maxsize=1024, keep_latest=False)
         if not self.next_run():
             return
-        last = time.monotonic()
         while not stop.is_set():
             item = cmd_box.get(timeout=0.05)
             self.maybe_republish()
             self.apply_goal_requests()
             if item is None:
-                if time.monotonic() - last >= LOCKSTEP_IDLE_S:
-                    # a client that joins late gets the last scan again, same stamp
-                    self.bus.put(self.keys.odom, msg.encode_odom(self.world.odom(self.clock)))
-                    self.bus.put(self.keys.scan, self.last_scan_bytes)
-                    last = time.monotonic()
                 continue
             key, payload = item
             try:
@@ -159,7 +179,9 @@ class SimNode:
             except msg.DecodeError as e:
                 self.bus.count_drop(key, e)
                 continue
-            last = time.monotonic()
+            if not self.answers_latest(cmd):
+                self.ignored_cmds += 1
+                continue
             if not self.step(cmd) and not self.next_run():
                 return
 

@@ -36,9 +36,11 @@ from rlnav.profile import PROFILES, get_profile
 from rlnav.runtime import atomic_write, stop_on_signals
 from rlnav.scenario import load_scenario
 from services.bridges.core import Transform2D
-from rlnav.sim.run import CMD_TIMEOUT_S, LOCKSTEP_IDLE_S, RunRecorder
+from rlnav.sim.run import CMD_TIMEOUT_S, RunRecorder
 from rlnav.sim.world import LidarConfig, World
 
+# ROS topics cannot be queried: a planner that joins late gets odom and scan sent again, same stamp
+IDLE_REPEAT_S = 0.5
 
 
 def quat(yaw: float) -> Quaternion:
@@ -62,7 +64,7 @@ def main(argv=None) -> int:
     p.add_argument("--lockstep", action="store_true",
                    help="step the world once per /cmd_vel, answering with odom and scan stamped on the "
                         "simulated clock (as `rlnav sim --lockstep`), so a slow machine cannot change the run")
-    p.add_argument("--idle-repeat", type=float, default=LOCKSTEP_IDLE_S,
+    p.add_argument("--idle-repeat", type=float, default=IDLE_REPEAT_S,
                    help="lockstep: seconds without a command before odom and scan are sent again")
     p.add_argument("--no-plan", action="store_true", help="publish only the goal (no global plan)")
     p.add_argument("--outcome-file", default=None)

@@ -1,0 +1,162 @@
+"""Goal handling for the controller server, free of I/O: which plan and goals the core follows.
+
+Nav2 splits this between its BT navigator (goals) and its planner server (a global plan for a goal);
+here one :class:`GoalHandler` takes what arrives on the bus and sets the core's plan:
+
+- **Runs.** A run's start (the sim's episode event) carries its first state's stamp, its plan and its
+  goals. In lockstep every state says which run it belongs to, and :meth:`GoalHandler.enter_run`
+  switches to that run's plan before the state is answered, so an answer never depends on which of
+  the start and the state arrived first; in real time a start takes effect when it arrives.
+- **Plans** (the sim's, or a robot's global planner): taken, unless it is the one followed (plans are
+  republished at 1 Hz) or older than the current run's start.
+- **Goals**: one the core already steers for changes nothing; one on the followed plan says which of
+  its goals is next; any other is a bare goal, planned for from the robot's position (straight: the
+  planner holds no map), refused beyond :data:`MAX_GOAL_DISTANCE_M`.
+- **Replanning** (off by default, as in the paper): every ``replan_period`` seconds, A* around what
+  the scan sees, to the same goals.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rlnav import global_planner
+from rlnav.control.core import PlannerCore, scan_points_world
+from rlnav.geometry import closest_point_on_path, resample_polyline
+from rlnav.messages import MAX_PATH_POSES, Episode, Scan
+
+MAX_GOAL_DISTANCE_M = 1000.0  # a local planner's plan, not a road trip
+
+
+def replan_around(pose, goal, points: np.ndarray, radius: float, margin: float = 0.15) -> np.ndarray:
+    """A global plan from ``pose`` to ``goal`` on a grid where the scanned points are obstacles."""
+    lo = np.minimum(pose[:2], goal) - 4.0
+    hi = np.maximum(pose[:2], goal) + 4.0
+    grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], radius, resolution=0.1)
+    if len(points):
+        X, Y = np.meshgrid(lo[0] + (np.arange(grid.nx) + 0.5) * grid.res,
+                           lo[1] + (np.arange(grid.ny) + 0.5) * grid.res, indexing="ij")
+        for px, py in points[:: max(1, len(points) // 200)]:
+            grid.occ |= (X - px) ** 2 + (Y - py) ** 2 <= (radius + margin) ** 2
+    return resample_polyline(global_planner.astar(grid, pose[:2], goal), global_planner.SPACING)
+
+
+def _points(v, what: str, limit: int) -> list[tuple[float, float]]:
+    if not isinstance(v, list) or not v or len(v) > limit:
+        raise ValueError(f"a run start needs {what}: a list of 1 to {limit} [x, y]")
+    out = []
+    for p in v:
+        if not (isinstance(p, list) and len(p) == 2 and all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in p)):
+            raise ValueError(f"a run start's {what} holds {p!r}, not a finite [x, y]")
+        out.append((float(p[0]), float(p[1])))
+    return out
+
+
+@dataclass
+class RunStart:
+    """What a planner needs of a run before it answers the run's first state."""
+    run: int
+    stamp: float                  # the stamp of the run's first state
+    plan: np.ndarray              # (N, 2)
+    goals: list[tuple[float, float]]
+
+    @classmethod
+    def of(cls, e: Episode) -> "RunStart":
+        """From a ``start`` episode event; ValueError when its plan or goals are missing or malformed."""
+        return cls(e.run, e.stamp, np.asarray(_points(e.extra.get("plan"), "plan", MAX_PATH_POSES), dtype=float),
+                   _points(e.extra.get("goals"), "goals", 1000))
+
+
+class GoalHandler:
+    """See the module docstring. A plan or goal it cannot use raises ValueError (or the global
+    planner's NoPathError): the caller drops and counts it."""
+
+    def __init__(self, core: PlannerCore, replan: bool = False, replan_period: float = 1.0):
+        self.core = core
+        self.replan, self.replan_period = replan, replan_period
+        self.run: RunStart | None = None          # the run followed
+        self.pending: dict[int, RunStart] = {}    # lockstep: runs started whose first state is yet to come
+        self.followed: np.ndarray | None = None   # the last plan given from outside (not a replan)
+        self.goal: tuple[float, float] | None = None   # the last goal message taken
+        self.last_replan = -math.inf
+
+    # ------------------------------------------------------------ runs
+
+    def start_run(self, start: RunStart, lockstep: bool) -> None:
+        if self.run is not None and (start.run, start.stamp) == (self.run.run, self.run.stamp):
+            return                                 # this run again (a get's answer)
+        if lockstep:
+            self.pending[start.run] = start
+        else:
+            self._enter(start)
+
+    def enter_run(self, run: int) -> bool:
+        """Lockstep: make ``run`` the one followed before one of its states is answered; False while its
+        start has not arrived."""
+        start = self.pending.pop(run, None)
+        if start is None:
+            return self.run is not None and self.run.run == run
+        self._enter(start)
+        self.pending = {k: s for k, s in self.pending.items() if k > run}
+        return True
+
+    def _enter(self, start: RunStart) -> None:
+        self.run = start
+        self._follow(start.plan, start.goals)
+
+    def _follow(self, plan: np.ndarray, goals) -> None:
+        self.followed, self.goal = plan, None
+        self.core.set_plan(plan, goals)
+        self.last_replan = -math.inf               # a run replans the same whatever ran before it
+
+    def _older(self, stamp: float) -> bool:
+        return self.run is not None and stamp < self.run.stamp
+
+    # ------------------------------------------------------------ plans and goals
+
+    def take_plan(self, points, stamp: float) -> None:
+        points = np.asarray(points, dtype=float)
+        if self._older(stamp):
+            return
+        f = self.followed
+        if f is not None and len(points) == len(f) and np.allclose(points, f):
+            return
+        self._follow(points, [tuple(points[-1])])
+
+    def take_goal(self, goal, stamp: float, position) -> None:
+        """``position``: the robot's (x, y), None while unknown (a bare goal waits for it)."""
+        goal = (float(goal[0]), float(goal[1]))
+        if self._older(stamp) or (self.goal is not None and np.allclose(goal, self.goal)):
+            return
+        if any(np.allclose(goal, g) for g in self.core.goals):
+            self.goal = goal                       # the plan's own goal, as the sim republishes it
+            return
+        plan = self.followed
+        if plan is not None and closest_point_on_path(plan, goal)[0] <= self.core.p.goal_tolerance:
+            goals = [goal] + ([tuple(plan[-1])] if np.hypot(*(plan[-1] - goal)) > 1e-6 else [])
+            self.core.set_plan(plan, goals)        # which of the plan's goals is next
+            self.goal = goal
+            return
+        if position is None:
+            return                                 # planned once we know where we are
+        if math.hypot(goal[0] - position[0], goal[1] - position[1]) > MAX_GOAL_DISTANCE_M:
+            raise ValueError(f"goal ({goal[0]:.3g}, {goal[1]:.3g}) is more than {MAX_GOAL_DISTANCE_M:g} m away; ignored")
+        # The planner holds no map (walls are the sim's): on free space navfn's path is the straight one.
+        plan = global_planner.plan("straight", None, [], [tuple(position), goal], inflation=self.core.profile.radius)
+        self._follow(plan, [goal])
+        self.goal = goal
+
+    def maybe_replan(self, now: float, pose, scan: Scan) -> None:
+        c = self.core
+        if not self.replan or c.plan is None or now - self.last_replan < self.replan_period:
+            return
+        self.last_replan = now
+        try:
+            plan = replan_around(pose, np.asarray(c.goals[-1]), scan_points_world(scan, pose), c.profile.radius)
+        except global_planner.NoPathError:
+            return
+        c.replace_plan(plan)

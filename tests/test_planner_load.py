@@ -1,0 +1,63 @@
+"""``rlnav eval`` gives the same JSON whether the machine is idle or busy: lockstep decides by causality
+(each state answered once, by the plan of its run), never by a timer, so a slow planner only takes
+longer. Each test evaluates once as it finds the machine and once beside a CPU load it starts itself,
+one busy process per core."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import REPO
+from tests.test_planner_eval import SHORT
+
+
+@contextlib.contextmanager
+def cpu_load():
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
+    try:
+        yield
+    finally:
+        for p in hogs:
+            p.kill()
+            p.wait()
+
+
+def evaluate(*args) -> None:
+    p = subprocess.run([sys.executable, "-m", "rlnav.cli", "eval", "--seed", "0", *args], cwd=REPO,
+                       capture_output=True, text=True, timeout=1800)
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_teb_evaluation_is_the_same_beside_a_cpu_load(tmp_path):
+    """TEB, the slowest plugin (tens of milliseconds a decision, several times that when the cores are
+    busy), over a run boundary; and DQN's first runs of scn1b as published."""
+    short = tmp_path / "short.yaml"
+    short.write_text(SHORT)
+    teb = ("--scenario", str(short), "--planner", "teb", "--runs", "2", "--json")
+    dqn = ("--scenario", "scn1b", "--planner", "dqn", "--runs", "2", "--json", str(tmp_path / "dqn_busy.json"))
+    evaluate(*teb, str(tmp_path / "teb.json"))
+    with cpu_load():
+        evaluate(*teb, str(tmp_path / "teb_busy.json"))
+        evaluate(*dqn)
+    read = lambda name: json.loads((tmp_path / name).read_text())        # noqa: E731
+    assert read("teb_busy.json") == read("teb.json")
+    published = json.loads((REPO / "docs/results/json/scn1b_dqn.json").read_text())["runs"][:2]
+    assert read("dqn_busy.json")["runs"] == published
+
+
+@pytest.mark.slow
+def test_paper_evaluation_is_the_same_beside_a_cpu_load(tmp_path):
+    """All six rows and four planners, five runs each."""
+    evaluate("--paper", "--out", str(tmp_path / "idle"))
+    with cpu_load():
+        evaluate("--paper", "--out", str(tmp_path / "busy"))
+    files = sorted(f.name for f in (tmp_path / "idle" / "json").glob("*.json"))
+    assert len(files) == 24
+    for name in files:
+        assert (tmp_path / "busy" / "json" / name).read_text() == (tmp_path / "idle" / "json" / name).read_text(), name
