@@ -67,6 +67,8 @@ def run(args) -> int:
         get_family(args.family)
         seeds = parse_seeds(args.seeds)
         opts = _options(args)
+        if args.out.exists() and not args.out.is_dir():
+            raise WorldError(f"--out {args.out}: not a folder")
         if args.split:
             lo, hi = SPLITS[args.split]
             if args.family in TEST_ONLY and args.split != "test":
