@@ -19,22 +19,22 @@ from rlnav.mapfile import WALL_HEIGHT, OccupancyMap
 from rlnav.scenario import Wall
 
 WALL = 0.1            # m, thickness of drawn walls
-WALKER = 0.4          # m, side of a walker's box (a person seen by a lidar at shin height)
+WALKER = 0.4          # m, side of a walker's box (about a person, as a lidar low down sees one)
 WALKER_SPEED = (0.5, 1.0)   # m/s, a person crossing
 BOX_SIDE = (0.3, 0.8)       # m, unmapped boxes (bins, chairs, carts)
 POST_SIDE = (0.1, 0.2)      # m, unmapped posts (table legs, poles)
 
 
-def _r(v) -> float:
-    """Millimetre-and-below rounding, so that a file's bytes depend only on the draw."""
+def rounded(v) -> float:
+    """To 0.1 mm: short numbers in the file, and what is checked is exactly what is written."""
     return round(float(v), 4) + 0.0
 
 
 def box(size, position, yaw: float = 0.0, motion: dict | None = None) -> dict:
-    d = {"size": [_r(s) for s in size], "position": [_r(p) if not isinstance(p, list) else [_r(q) for q in p]
+    d = {"size": [rounded(s) for s in size], "position": [rounded(p) if not isinstance(p, list) else [rounded(q) for q in p]
                                                      for p in position]}
     if yaw:
-        d["yaw"] = _r(yaw)
+        d["yaw"] = rounded(yaw)
     if motion is not None:
         d["motion"] = motion
     return d
@@ -94,8 +94,8 @@ def barn(rng: np.random.Generator, size: float, mapped: bool) -> Draft:
     origin = (-lane, -w / 2)
     half = w / 2 - BARN_CELL
     d = Draft(bounds=((-lane, -w / 2), (w + lane, w / 2)),
-              start=(-lane / 2, _r(rng.uniform(-half, half) / 2), 0.0),
-              goals=[(w + lane / 2, _r(rng.uniform(-half, half) / 2))],
+              start=(-lane / 2, rounded(rng.uniform(-half, half) / 2), 0.0),
+              goals=[(w + lane / 2, rounded(rng.uniform(-half, half) / 2))],
               walls=_cells(sides | clutter if mapped else sides, origin, BARN_CELL))
     if not mapped:
         d.obstacles = _cells(clutter, origin, BARN_CELL)
@@ -130,7 +130,7 @@ def corridor(rng: np.random.Generator, size: float) -> Draft:
                  & (Y >= min(ay, by) - w / 2) & (Y <= max(ay, by) + w / 2))
     walls = _dilate(free, int(round(WALL / CELL))) & ~free
     (sx, sy), (gx, gy) = pts[0], pts[-1]
-    return Draft(bounds=((0.0, 0.0), (size, size)), start=(_r(sx), _r(sy), 0.0), goals=[(_r(gx), _r(gy))],
+    return Draft(bounds=((0.0, 0.0), (size, size)), start=(rounded(sx), rounded(sy), 0.0), goals=[(rounded(gx), rounded(gy))],
                  walls=_cells(walls, (0.0, 0.0), CELL))
 
 
@@ -196,9 +196,9 @@ def rooms(rng: np.random.Generator, size: float) -> Draft:
     q = side / 2 - 0.5
 
     def spot(room):
-        return tuple(_r((room[i] + 0.5) * side + rng.uniform(-q, q)) for i in (0, 1))
+        return tuple(rounded((room[i] + 0.5) * side + rng.uniform(-q, q)) for i in (0, 1))
 
-    return Draft(bounds=((0.0, 0.0), (size, size)), start=(*spot(first), _r(rng.uniform(-math.pi, math.pi))),
+    return Draft(bounds=((0.0, 0.0), (size, size)), start=(*spot(first), rounded(rng.uniform(-math.pi, math.pi))),
                  goals=[spot(last)], walls=_cells(occ, (0.0, 0.0), CELL))
 
 
@@ -231,8 +231,8 @@ def pillars(rng: np.random.Generator, size: float) -> Draft:
     while math.hypot(goal[0] - start[0], goal[1] - start[1]) < a - 0.4:
         goal = spot()
     return Draft(bounds=((-R - WALL, -a - WALL), (R + WALL, a + WALL)),
-                 start=(_r(start[0]), _r(start[1]), _r(rng.uniform(-math.pi, math.pi))),
-                 goals=[(_r(goal[0]), _r(goal[1]))], walls=walls)
+                 start=(rounded(start[0]), rounded(start[1]), rounded(rng.uniform(-math.pi, math.pi))),
+                 goals=[(rounded(goal[0]), rounded(goal[1]))], walls=walls)
 
 
 def open_field(rng: np.random.Generator, size: float) -> Draft:
@@ -249,12 +249,12 @@ def open_field(rng: np.random.Generator, size: float) -> Draft:
         sx, sy = [(1.0, 3.0), (1.0, 1.0), (0.5, 2.0)][int(rng.integers(3))]
         if i == 0 and rng.random() < 0.5:
             span = size / 6
-            motion = {"axis": "y", "range": [_r(p[1] - span), _r(p[1] + span)], "speed": _r(rng.uniform(0.2, 0.5)),
+            motion = {"axis": "y", "range": [rounded(p[1] - span), rounded(p[1] + span)], "speed": rounded(rng.uniform(0.2, 0.5)),
                       "first": ("increasing", "decreasing")[int(rng.integers(2))]}
             obstacles.append(box((sx, sy, 1.0), [p[0], [p[1] - span, p[1] + span]], motion=motion))
         else:
             obstacles.append(box((sx, sy, 1.0), p))
-    return Draft(bounds=((-h, -h), (h, h)), start=(_r(start[0]), 0.0, 0.0), goals=[(_r(goal[0]), _r(goal[1]))],
+    return Draft(bounds=((-h, -h), (h, h)), start=(rounded(start[0]), 0.0, 0.0), goals=[(rounded(goal[0]), rounded(goal[1]))],
                  obstacles=obstacles)
 
 
@@ -331,7 +331,7 @@ def _walker(grid: GridMap, rng, p, u) -> dict | None:
         return None
     pos = [float(p[0]), float(p[1])]
     pos[ax] = [ends[0], ends[1]]
-    motion = {"axis": "xy"[ax], "range": [_r(ends[0]), _r(ends[1])], "speed": _r(rng.uniform(*WALKER_SPEED)),
+    motion = {"axis": "xy"[ax], "range": [rounded(ends[0]), rounded(ends[1])], "speed": rounded(rng.uniform(*WALKER_SPEED)),
               "first": ("increasing", "decreasing")[int(rng.integers(2))]}
     return box((WALKER, WALKER, 1.0), pos, motion=motion)
 

@@ -20,7 +20,7 @@ from rlnav.geometry import circle_box_distance, path_length
 from rlnav.global_planner import GridMap, NoPathError, astar
 from rlnav.profile import PROFILES
 from rlnav.scenario import Scenario, Wall, parse_scenario
-from rlnav.worlds.families import FAMILIES, Draft, Family, add_extras
+from rlnav.worlds.families import FAMILIES, Draft, Family, add_extras, rounded
 
 RADIUS = PROFILES["burger_sim"].radius
 RES = 0.025           # m, the passability grid: fine enough that a 0.3 m gap (2 BARN cells) is open
@@ -112,12 +112,11 @@ _Dumper.add_representer(_FlowList, lambda d, v: d.represent_sequence("tag:yaml.o
 
 
 def _data(d: Draft, name: str, description: str, runs: int, time_limit: float) -> dict:
-    r = lambda v: round(float(v), 4) + 0.0
     return {"name": name, "description": description,
-            "world": {"bounds": _FlowList([[r(v) for v in corner] for corner in d.bounds]),
+            "world": {"bounds": _FlowList([[rounded(v) for v in corner] for corner in d.bounds]),
                       "walls": [_Flow(w) for w in d.walls]},
-            "robot": {"start": _FlowList([r(v) for v in d.start])},
-            "goals": _FlowList([[r(v) for v in g] for g in d.goals]),
+            "robot": {"start": _FlowList([rounded(v) for v in d.start])},
+            "goals": _FlowList([[rounded(v) for v in g] for g in d.goals]),
             "goal_tolerance": 0.2, "global_planner": "navfn",
             "obstacles": [_Flow(o) for o in d.obstacles], "runs": runs, "time_limit": time_limit}
 
