@@ -47,7 +47,7 @@ ANY_ROBOT = RobotKeys("*")
 class TrainerKeys:
     """The trainer's keys: workers send transitions, the trainer sends weights, records and status."""
     transitions = f"{PREFIX}/trainer/transitions/*"     # per worker: .../transitions/<robot>
-    heartbeats = f"{PREFIX}/trainer/heartbeat/*"        # per worker: .../heartbeat/<robot>
+    workers = f"{PREFIX}/trainer/workers/*"             # per worker: a liveliness token .../workers/<robot>
     weights = f"{PREFIX}/trainer/weights"
     episodes = f"{PREFIX}/trainer/episodes"
     status = f"{PREFIX}/trainer/status"
@@ -57,8 +57,8 @@ class TrainerKeys:
         return f"{PREFIX}/trainer/transitions/{robot}"
 
     @staticmethod
-    def heartbeat_of(robot: str) -> str:
-        return f"{PREFIX}/trainer/heartbeat/{robot}"
+    def worker_of(robot: str) -> str:
+        return f"{PREFIX}/trainer/workers/{robot}"
 
 
 EVAL_RESULTS = f"{PREFIX}/eval/results"

@@ -90,7 +90,7 @@ def test_episode_ends_with_an_outcome_and_records():
 
 
 def test_a_mixed_stage_takes_its_scenarios_in_turn_by_seed():
-    core = NavCore(EnvConfig(scenario="train_near+train_cross"))
+    core = NavCore(EnvConfig(scenario="train_near,train_cross"))
     names = []
     for seed in (10, 11, 12, 13):
         core.reset(seed)
@@ -101,8 +101,8 @@ def test_a_mixed_stage_takes_its_scenarios_in_turn_by_seed():
     a = core.reset(11)
     core.reset(10)
     assert np.array_equal(core.reset(11), a)
-    core.set_stage("train_near+train_cross")          # the current stage: nothing rebuilt
-    assert core.stage_name == "train_near+train_cross" and len(core.stage) == 2
+    core.set_stage("train_near,train_cross")          # the current stage: nothing rebuilt
+    assert core.stage_name == "train_near,train_cross" and len(core.stage) == 2
     core.set_stage("train_stage2")
     core.reset(11)
     assert core.scenario.name == "train_stage2"

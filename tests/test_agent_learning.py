@@ -1,39 +1,49 @@
-"""The learning code: a DQN update moves Q toward the Bellman target, Q-learning learns a corridor,
-n-step returns, prioritized replay, bad transitions dropped and counted, checkpoints round trip and
-refusal of bad ones (never half-loaded)."""
+"""The learning code: a DQN update moves Q toward the Bellman target, Q-learning learns a corridor
+through the training loop, n-step returns, prioritized replay, bad transitions dropped and counted,
+checkpoints round trip and refusal of bad ones (never half-loaded), the kept model's rule, and two
+trainings of one seed give the same weights."""
+
+import hashlib
+import json
+import threading
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-from rlnav.agent.config import TrainConfig, preset  # noqa: E402
+from rlnav.agent.config import Algorithm, preset  # noqa: E402
 from rlnav.agent.dqn import DQN  # noqa: E402
 from rlnav.agent.encoding import Encoder  # noqa: E402
-from rlnav.agent.model import ModelError  # noqa: E402
-from rlnav.agent.replay import NStep, PrioritizedReplay  # noqa: E402
-from services.trainer.learning import Learner, pack_checkpoint, unpack_checkpoint  # noqa: E402
+from rlnav.agent.model import ModelError, ModelFile  # noqa: E402
+from rlnav.agent.replay import Batch, NStep, PrioritizedReplay  # noqa: E402
+from rlnav.runtime import set_torch_threads  # noqa: E402
+from services.trainer.files import RunFiles  # noqa: E402
+from services.trainer.loop import Step, keep_best, train  # noqa: E402
+from services.trainer.run import Run, pack_checkpoint, unpack_checkpoint  # noqa: E402
+
+set_torch_threads(1)       # as the trainer does: a tiny net gains nothing from more, and a busy machine loses
 
 
 def fixed_batch(n=64, seed=0):
     rng = np.random.default_rng(seed)
-    return {"obs": rng.uniform(0, 3, (n, 14)).astype(np.float32), "action": rng.integers(0, 3, n),
-            "reward": rng.normal(0, 1, n).astype(np.float32), "next_obs": rng.uniform(0, 3, (n, 14)).astype(np.float32),
-            "done": (rng.random(n) < 0.2).astype(np.float32), "discount": np.full(n, 0.99, np.float32),
-            "weight": np.ones(n, np.float32)}
+    return Batch(obs=rng.uniform(0, 3, (n, 14)).astype(np.float32), action=rng.integers(0, 3, n),
+                 reward=rng.normal(0, 1, n).astype(np.float32), next_obs=rng.uniform(0, 3, (n, 14)).astype(np.float32),
+                 done=(rng.random(n) < 0.2).astype(np.float32), discount=np.full(n, 0.99, np.float32),
+                 weight=np.ones(n, np.float32), index=np.arange(n))
 
 
 @pytest.mark.parametrize("double, dueling, huber", [(False, False, False), (True, True, True)])
 def test_dqn_update_moves_q_toward_the_bellman_target(double, dueling, huber):
-    cfg = TrainConfig(double=double, dueling=dueling, huber=huber, lr=3e-3, target_update=10_000)
-    dqn = DQN(cfg, 14, 3, Encoder().scale)
+    dqn = DQN(Algorithm(double=double, dueling=dueling, huber=huber, lr=3e-3, target_update=10_000), 14, 3,
+              Encoder().scale)
     b = fixed_batch()
-    obs, act = torch.from_numpy(b["obs"]), torch.from_numpy(b["action"])
+    obs, act = torch.from_numpy(b.obs), torch.from_numpy(b.action)
     with torch.no_grad():
-        nxt = torch.from_numpy(b["next_obs"])
+        nxt = torch.from_numpy(b.next_obs)
         q_next = dqn.target(nxt)
         a_next = (dqn.q(nxt) if double else q_next).argmax(1, keepdim=True)
-        y = torch.from_numpy(b["reward"]) + 0.99 * (1 - torch.from_numpy(b["done"])) * q_next.gather(1, a_next).squeeze(1)
+        y = torch.from_numpy(b.reward) + 0.99 * (1 - torch.from_numpy(b.done)) * q_next.gather(1, a_next).squeeze(1)
 
     def err():
         with torch.no_grad():
@@ -45,18 +55,45 @@ def test_dqn_update_moves_q_toward_the_bellman_target(double, dueling, huber):
     assert loss > 0 and td.shape == (64,)
     for _ in range(50):          # the target net is frozen (target_update 10000): y does not move
         dqn.update(b)
+        dqn.update_target()
     assert err() < 0.5 * e0
 
 
 def test_target_network_is_copied_every_c_updates():
-    cfg = TrainConfig(target_update=3)
-    dqn = DQN(cfg, 14, 3, Encoder().scale)
+    dqn = DQN(Algorithm(target_update=3), 14, 3, Encoder().scale)
     b = fixed_batch()
     t0 = dqn.target.named_numpy()["out.weight"].copy()
-    dqn.update(b), dqn.update(b)
+    for _ in range(2):
+        dqn.update(b)
+        dqn.update_target()
     assert np.array_equal(dqn.target.named_numpy()["out.weight"], t0)
     dqn.update(b)
+    dqn.update_target()
     assert np.array_equal(dqn.target.named_numpy()["out.weight"], dqn.q.named_numpy()["out.weight"])
+
+
+class Scripted:
+    """The loop's actors from a list of passes (lists of steps); sets ``stop`` once they are used up."""
+    max_updates = 10 ** 9
+
+    def __init__(self, passes):
+        self.passes = iter(passes)
+        self.stop = threading.Event()
+        self.published = []
+
+    def act(self, run):
+        steps = next(self.passes, None)
+        if steps is None:
+            self.stop.set()
+            return []
+        return steps
+
+    def publish(self, kind, payload):
+        self.published.append((kind, payload))
+
+
+def run_of(cfg, tmp_path, name="run") -> Run:
+    return Run(cfg, name, RunFiles(tmp_path / name), say=lambda *a, **k: None)
 
 
 def corridor_obs(pos: int) -> np.ndarray:
@@ -66,34 +103,37 @@ def corridor_obs(pos: int) -> np.ndarray:
     return o
 
 
-def test_qlearning_learns_a_tiny_deterministic_corridor():
+def test_qlearning_learns_a_tiny_deterministic_corridor_through_the_loop(tmp_path):
     """Cells 0..4; action 0 steps forward, 1 back, 2 stays. Cell 4 is the goal (+10, terminal),
     stepping back from cell 0 fails (-10, terminal), every other step costs 0.1."""
-    cfg = preset("paper", "qlearning").replace(q_alpha=0.5, gamma=0.9, learning_starts=10**9)
-    L = Learner(cfg)
+    cfg = preset("paper", "qlearning").replace(q_alpha=0.5, gamma=0.9, learning_starts=10**9, episodes=10**6)
+    run = run_of(cfg, tmp_path)
     rng = np.random.default_rng(0)
-    for ep in range(300):
-        pos = int(rng.integers(0, 4))
-        for t in range(30):
-            a = int(rng.integers(3)) if rng.random() < 0.3 else L.qtable.act(corridor_obs(pos))
-            nxt = pos + (1 if a == 0 else -1 if a == 1 else 0)
-            if nxt >= 4:
-                r, term = 10.0, True
-            elif nxt < 0:
-                r, term = -10.0, True
-            else:
-                r, term = -0.1, False
-            ended = term or t == 29
-            L.ingest("corridor", corridor_obs(pos), a, r, corridor_obs(max(nxt, 0)), term, ended)
-            pos = nxt
-            if ended:
-                break
-    assert [L.qtable.act(corridor_obs(p)) for p in range(4)] == [0, 0, 0, 0]
+
+    def episodes():
+        for _ in range(300):
+            pos = int(rng.integers(0, 4))
+            for t in range(30):
+                a = int(rng.integers(3)) if rng.random() < 0.3 else run.qtable.act(corridor_obs(pos))
+                nxt = pos + (1 if a == 0 else -1 if a == 1 else 0)
+                r, term = (10.0, True) if nxt >= 4 else (-10.0, True) if nxt < 0 else (-0.1, False)
+                ended = term or t == 29
+                yield [Step("corridor", corridor_obs(pos), a, r, corridor_obs(max(nxt, 0)), term, ended,
+                            {"length": t + 1} if ended else None)]
+                pos = nxt
+                if ended:
+                    break
+
+    actors = Scripted(episodes())
+    train(run, actors, actors.stop)
+    assert run.episodes == 300 and [kind for kind, _ in actors.published] == ["episode"] * 300
+    assert [run.qtable.act(corridor_obs(p)) for p in range(4)] == [0, 0, 0, 0]
     # Q(3, forward) = 10 exactly (terminal); Q(2, forward) = -0.1 + 0.9 * 10
-    assert L.qtable.values(corridor_obs(3))[0] == pytest.approx(10.0, abs=0.01)
-    assert L.qtable.values(corridor_obs(2))[0] == pytest.approx(8.9, abs=0.05)
-    m = L.model()
+    assert run.qtable.values(corridor_obs(3))[0] == pytest.approx(10.0, abs=0.01)
+    assert run.qtable.values(corridor_obs(2))[0] == pytest.approx(8.9, abs=0.05)
+    m = run.model()
     assert m.agent == "qlearning" and len(m.qkeys) == 4      # cells 0..3; the goal cell is never left
+    run.close()
 
 
 def test_n_step_returns_and_their_discount():
@@ -117,67 +157,72 @@ def test_prioritized_replay_samples_by_priority():
         buf.add(np.zeros(2), 0, 0.0, np.zeros(2), False, 0.99)
     buf.update_priorities(np.arange(10), np.r_[np.full(9, 1e-6), 100.0])
     b = buf.sample(64)
-    assert (b["index"] == 9).mean() > 0.9
-    assert b["weight"].max() == pytest.approx(1.0) and (b["weight"] > 0).all()
+    assert (b.index == 9).mean() > 0.9
+    assert b.weight.max() == pytest.approx(1.0) and (b.weight > 0).all()
     buf.update_priorities(np.arange(10), np.ones(10))
-    assert len(set(buf.sample(200)["index"].tolist())) == 10
+    assert len(set(buf.sample(200).index.tolist())) == 10
 
 
-def test_bad_transitions_are_dropped_and_counted():
-    L = Learner(preset("paper"))
+def test_bad_transitions_are_dropped_and_counted(tmp_path):
+    run = run_of(preset("paper").replace(episodes=10**6), tmp_path)
     good = np.zeros(14, np.float32)
-    assert L.ingest("w", good, 1, 0.5, good, False, False)
     bad_nan = good.copy()
     bad_nan[3] = np.nan
-    for args in [(np.zeros(13, np.float32), 1, 0.5, good), (bad_nan, 1, 0.5, good), (good, 3, 0.5, good),
-                 (good, -1, 0.5, good), (good, 1, float("inf"), good), (good, 1, 0.5, np.full(14, np.inf)),
-                 ("nope", 1, 0.5, good), (good, 1.5, 0.5, good)]:
-        assert not L.ingest("w", *args, False, False)
-    assert (L.transitions, L.dropped, len(L.buffer)) == (1, 8, 1)
+    bad = [(np.zeros(13, np.float32), 1, 0.5, good), (bad_nan, 1, 0.5, good), (good, 3, 0.5, good),
+           (good, -1, 0.5, good), (good, 1, float("inf"), good), (good, 1, 0.5, np.full(14, np.inf)),
+           ("nope", 1, 0.5, good), (good, 1.5, 0.5, good)]
+    actors = Scripted([[Step("w", good, 1, 0.5, good, False, False)] + [Step("w", *b, False, False) for b in bad]])
+    train(run, actors, actors.stop)
+    assert (run.transitions, run.dropped, len(run.buffer)) == (1, 8, 1)
+    run.close()
 
 
-def _trained_learner(cfg, steps=300):
-    L = Learner(cfg)
-    rng = np.random.default_rng(0)
-    for i in range(steps):
-        D = L.obs_dim
-        assert L.ingest("w", rng.uniform(0, 3, D).astype(np.float32), int(rng.integers(3)), float(rng.normal()),
-                        rng.uniform(0, 3, D).astype(np.float32), False, i % 50 == 49)
-        L.train()
-    L.episodes, L.stage = 6, 1
-    return L
+def random_steps(run, n, seed=0):
+    rng = np.random.default_rng(seed)
+    D = run.obs_dim
+    return [[Step("w", rng.uniform(0, 3, D).astype(np.float32), int(rng.integers(3)), float(rng.normal()),
+                  rng.uniform(0, 3, D).astype(np.float32), False, i % 50 == 49)] for i in range(n)]
 
 
-def test_checkpoint_round_trip():
+def trained_run(cfg, tmp_path, name="run", steps=300) -> Run:
+    run = run_of(cfg.replace(episodes=10**6), tmp_path, name)
+    actors = Scripted(random_steps(run, steps))
+    train(run, actors, actors.stop)
+    run.episodes, run.stage = 6, 1
+    return run
+
+
+def test_checkpoint_round_trip(tmp_path):
     cfg = preset("default").replace(learning_starts=64)
-    L = _trained_learner(cfg)
-    assert L.updates > 100
-    data = L.checkpoint(extra={"wall_s": 12.5})
-    L2 = Learner(cfg)
-    extra = L2.restore(data)
-    assert extra == {"wall_s": 12.5}
-    assert (L2.updates, L2.episodes, L2.transitions, L2.stage) == (L.updates, L.episodes, L.transitions, 1)
-    for k, v in L.dqn.q.named_numpy().items():
-        assert np.array_equal(v, L2.dqn.q.named_numpy()[k])
-    s1, s2 = L.dqn.opt.state_dict(), L2.dqn.opt.state_dict()
+    run = trained_run(cfg, tmp_path)
+    assert run.updates > 100
+    run.evals = [{"episode": 5, "success": 0.5}]
+    data = run.checkpoint()
+    again = run_of(cfg.replace(episodes=10**6), tmp_path, "again")
+    again.restore(data)
+    assert (again.updates, again.episodes, again.transitions, again.stage) == (run.updates, run.episodes, run.transitions, 1)
+    assert again.evals == run.evals and again.wall_before > 0
+    for k, v in run.dqn.q.named_numpy().items():
+        assert np.array_equal(v, again.dqn.q.named_numpy()[k])
+    s1, s2 = run.dqn.opt.state_dict(), again.dqn.opt.state_dict()
     for i in s1["state"]:
         assert torch.equal(s1["state"][i]["exp_avg_sq"], s2["state"][i]["exp_avg_sq"])
-    assert L2.epsilon() == L.epsilon()
+    assert again.epsilon() == run.epsilon()
     # with the buffer
-    L3 = Learner(cfg)
-    L3.restore(L.checkpoint(with_buffer=True))
-    assert len(L3.buffer) == len(L.buffer) and np.array_equal(L3.buffer.obs[:10], L.buffer.obs[:10])
+    third = run_of(cfg, tmp_path, "third")
+    third.restore(run.checkpoint(with_buffer=True))
+    assert len(third.buffer) == len(run.buffer) and np.array_equal(third.buffer.obs[:10], run.buffer.obs[:10])
 
 
-def test_bad_checkpoints_are_refused_and_nothing_is_half_loaded():
+def test_bad_checkpoints_are_refused_and_nothing_is_half_loaded(tmp_path):
     cfg = preset("default").replace(learning_starts=64)
-    data = _trained_learner(cfg).checkpoint()
-    fresh = Learner(cfg)
+    data = trained_run(cfg, tmp_path).checkpoint()
+    fresh = run_of(cfg, tmp_path, "fresh")
     before = fresh.dqn.q.named_numpy()
     for bad in (data[: len(data) // 2], data[:-1], b"", b"\x93garbage"):
         with pytest.raises(ModelError, match="truncated|not"):
             fresh.restore(bad, "ckpt")
-    other = Learner(cfg.replace(hidden=(32, 32)))
+    other = run_of(cfg.replace(hidden=(32, 32)), tmp_path, "other")
     with pytest.raises(ModelError, match="hidden=\\[64, 128, 32\\].*\\[32, 32\\]"):
         other.restore(data, "ckpt")
     # a checkpoint whose layer shapes lie about its config: refused by the shape check
@@ -190,15 +235,13 @@ def test_bad_checkpoints_are_refused_and_nothing_is_half_loaded():
 
 
 def test_the_kept_model_is_the_closest_to_the_path_among_the_near_best_successes(tmp_path):
-    from services.trainer.learning import RunFiles, TrainingRun
     published = []
-    run = TrainingRun(preset("default").replace(select_margin=0.02), "t", RunFiles(tmp_path),
-                      publish=lambda kind, data: published.append(data), say=lambda *a: None)
+    run = run_of(preset("default").replace(select_margin=0.02), tmp_path, "t")
 
     def evaluated(episode, success, deviation):
-        run._keep_best({"success": success, "deviation": deviation, "episode": episode, "runs": 100,
-                        "data": f"model {episode}".encode()})
-        return run.files.out.read_bytes().decode(), run.learner.best["episode"]
+        keep_best(run, {"success": success, "deviation": deviation, "episode": episode, "runs": 100,
+                        "data": f"model {episode}".encode()}, lambda kind, data: published.append(data))
+        return run.files.out.read_bytes().decode(), run.best["episode"]
 
     assert evaluated(1, 0.90, 0.30) == ("model 1", 1)
     assert evaluated(2, 0.91, 0.50) == ("model 1", 1)       # within 0.02 of the best success, and closer
@@ -208,14 +251,41 @@ def test_the_kept_model_is_the_closest_to_the_path_among_the_near_best_successes
     assert [c["episode"] for c in run.candidates] == [4]
     assert published == [b"model 1", b"model 2", b"model 4"]
     # candidates survive a checkpoint
-    run.checkpoint()
-    again = TrainingRun(run.cfg, "t", run.files, say=lambda *a: None)
+    run.save_checkpoint()
+    again = Run(run.cfg, "t", run.files, say=lambda *a: None)
     assert again.resume() and [c["episode"] for c in again.candidates] == [4]
     run.close()
     # without a margin only equal successes tie, and the closer one wins them
-    exact = TrainingRun(preset("paper"), "p", RunFiles(tmp_path / "p"), say=lambda *a: None)
-    exact._keep_best({"success": 0.9, "deviation": 0.2, "episode": 1, "runs": 100, "data": b"a"})
-    exact._keep_best({"success": 0.91, "deviation": 0.5, "episode": 2, "runs": 100, "data": b"b"})
-    exact._keep_best({"success": 0.91, "deviation": 0.4, "episode": 3, "runs": 100, "data": b"c"})
+    exact = run_of(preset("paper"), tmp_path, "p")
+    for episode, success, deviation, data in ((1, 0.9, 0.2, b"a"), (2, 0.91, 0.5, b"b"), (3, 0.91, 0.4, b"c")):
+        keep_best(exact, {"success": success, "deviation": deviation, "episode": episode, "runs": 100, "data": data},
+                  lambda kind, data: None)
     assert exact.files.out.read_bytes() == b"c"
     exact.close()
+
+
+def weights_digest(path) -> str:
+    m = ModelFile.load(path)
+    h = hashlib.sha256()
+    for k in sorted(m.params):
+        h.update(k.encode() + np.ascontiguousarray(m.params[k], "<f4").tobytes())
+    return h.hexdigest()
+
+
+def test_two_trainings_of_one_seed_give_the_same_weights(tmp_path):
+    """The whole loop in one process (acting, n-step, replay, updates, the target copy, the greedy
+    evaluations through the planner and the kept model) is a function of its seed."""
+    from services.trainer.train import train_in_process
+    cfg = preset("default").replace(seed=5, episodes=6, learning_starts=200, batch_size=32, target_update=50,
+                                    eval_every=3, eval_quick=2, eval_episodes=2,
+                                    **{"curriculum.stages": ("train_stage2",)})
+    digests, logs = [], []
+    for name in ("a", "b"):
+        train_in_process(cfg, name, str(tmp_path / name), None, progress=False, say=lambda *a: None)
+        digests.append(weights_digest(tmp_path / name / "best.rlnav"))
+        logs.append([(r["episode"], r["reward"], r["length"]) for r in map(json.loads,
+                     (tmp_path / name / "episodes.jsonl").read_text().splitlines())])
+    assert digests[0] == digests[1] and logs[0] == logs[1]
+    other = cfg.replace(seed=6)
+    train_in_process(other, "c", str(tmp_path / "c"), None, progress=False, say=lambda *a: None)
+    assert weights_digest(tmp_path / "c" / "best.rlnav") != digests[0]     # the seed does matter

@@ -428,7 +428,7 @@ def test_planner_killed_the_base_stops_and_drives_again_when_it_returns(up_facto
 
 # train_stage2's short runs: the disk tests' sizes (a 700 kB tmpfs, 300 kB freed) are set by its records
 TRAINER_QUICK = ["--agent", "dqn", "--episodes", "100000", "--threads", "1", "--checkpoint-every", "100",
-                 "--set", "learning_starts=200", "--set", "eval_every=100000", "--set", "curriculum=train_stage2"]
+                 "--set", "learning_starts=200", "--set", "eval_every=100000", "--set", "curriculum.stages=train_stage2"]
 
 
 def jsonl_whole(path: Path) -> int:
@@ -464,7 +464,7 @@ def test_trainer_killed_resumes_from_its_last_checkpoint(router, procs, tmp_path
         before = trainer_status(status)
         os.kill(t1.pid, signal.SIGKILL)
         t1.wait()
-        from services.trainer.learning import unpack_checkpoint
+        from services.trainer.run import unpack_checkpoint
         unpack_checkpoint(ckpt.read_bytes())     # whole after the kill: its digest matches
         assert not [p.name for p in run_dir.iterdir() if p.name.endswith(".tmp")]
         procs.start("trainer", "--run-dir", str(run_dir), *TRAINER_QUICK, "--connect", router,
@@ -484,7 +484,7 @@ def test_trainer_killed_resumes_from_its_last_checkpoint(router, procs, tmp_path
 
 def test_trainer_on_a_full_disk_keeps_its_last_good_checkpoint(router, procs, tmp_path):
     pytest.importorskip("services.trainer.service")
-    from services.trainer.learning import unpack_checkpoint
+    from services.trainer.run import unpack_checkpoint
     with tmpfs(tmp_path / "small", "700k") as data:
         run_dir = data / "run"
         log = tmp_path / "t.log"
@@ -516,7 +516,7 @@ def test_trainer_on_a_full_disk_says_so_without_a_traceback(router, procs, tmp_p
     failures counted in its status, the last good checkpoint whole, no half line in episodes.jsonl;
     once space is freed the next checkpoint and the held-back records are written."""
     pytest.importorskip("services.trainer.service")
-    from services.trainer.learning import unpack_checkpoint
+    from services.trainer.run import unpack_checkpoint
     with tmpfs(tmp_path / "small", "700k") as data, Bus(connect=[router]) as bus:
         status = bus.inbox("rlnav/trainer/status", maxsize=8)
         filler = data / "filler"

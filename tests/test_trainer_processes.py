@@ -1,8 +1,9 @@
 """The trainer service on real processes: a router, `rlnav trainer` and two `rlnav worker`s over Zenoh.
 
 The buffer receives transitions from both workers; episode records and the status carry the contract's
-fields; a killed worker is noticed and training goes on, and it rejoins when it comes back; the trainer
-killed with SIGKILL resumes from its checkpoint; `rlnav train` (in one process) writes a model."""
+fields; a killed worker is noticed (its liveliness token goes) and training goes on, and it rejoins
+when it comes back; the trainer killed with SIGKILL resumes from its checkpoint; `rlnav train` (in one
+process) writes a model; its configuration options."""
 
 import json
 import os
@@ -48,7 +49,7 @@ def wait_status(box, cond, timeout):
 def test_two_workers_feed_the_trainer_which_notices_a_dead_one_and_resumes_after_kill_9(router, procs, tmp_path):
     run_dir = tmp_path / "run"
     trainer_args = ["trainer", "--connect", router, "--agent", "dqn", "--episodes", "100000", "--run-dir",
-                    str(run_dir), "--checkpoint-every", "50", "--worker-timeout", "2", *FAST]
+                    str(run_dir), "--checkpoint-every", "50", *FAST]
     with Bus(connect=[router]) as bus:
         status = bus.inbox(TrainerKeys.status, maxsize=8)
         episodes = bus.inbox(TrainerKeys.episodes, maxsize=64, keep_latest=False)
@@ -76,9 +77,12 @@ def test_two_workers_feed_the_trainer_which_notices_a_dead_one_and_resumes_after
         log = [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines()]
         assert {r["robot"] for r in log} >= {"w1", "w2"}
 
-        # a worker dies: noticed, training goes on with the other; it comes back and rejoins
+        # a worker dies: noticed at once (its liveliness token goes), training goes on with the other;
+        # it comes back and rejoins
         os.killpg(w2.pid, signal.SIGKILL)
+        t_kill = time.monotonic()
         st = wait_status(status, lambda s: s["workers"]["w2"]["alive"] is False, 30)
+        assert time.monotonic() - t_kill < 10
         n = st["workers"]["w1"]["transitions"]
         wait_status(status, lambda s: s["workers"]["w1"]["transitions"] > n, 30)
         procs.start("worker", "--robot", "w2", "--connect", router, "--batch", "16")
@@ -110,7 +114,7 @@ def test_a_truncated_checkpoint_is_refused_with_a_clear_message(tmp_path):
 def test_rlnav_train_in_one_process_writes_a_model_and_the_log(tmp_path):
     out = tmp_path / "m.rlnav"
     r = subprocess.run([*RLNAV, "train", "--agent", "dqn", "--episodes", "3", "--out", str(out), "--seed", "1",
-                        "--run-dir", str(tmp_path / "run"), "--no-progress", "--set", "curriculum=train_stage2",
+                        "--run-dir", str(tmp_path / "run"), "--no-progress", "--set", "curriculum.stages=train_stage2",
                         *FAST], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "steps/s" in r.stdout

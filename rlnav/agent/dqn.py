@@ -1,7 +1,7 @@
-"""DQN (paper, Sect. 2.3: experience replay and a target network), plus Double, dueling, n-step and
-prioritized replay as switches of :class:`~rlnav.agent.config.TrainConfig`. torch, training only.
+"""DQN (paper, Sect. 2.3: experience replay and a target network), plus Double, dueling and the
+weights of prioritized replay as switches of :class:`~rlnav.agent.config.Algorithm`. torch, training only.
 
-The update, top to bottom (:meth:`DQN.update`)::
+The update, top to bottom (:meth:`DQN.update`, then :meth:`DQN.update_target`)::
 
     q      = Q(s)[a]                                    # online network
     a'     = argmax_a' Q(s')        if double           # Double DQN: online net chooses ...
@@ -22,8 +22,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from rlnav.agent.config import TrainConfig
+from rlnav.agent.config import Algorithm
 from rlnav.agent.model import ModelError, NetworkSpec
+from rlnav.agent.replay import Batch
 
 
 class QNetwork(nn.Module):
@@ -78,9 +79,9 @@ class QNetwork(nn.Module):
 class DQN:
     """The learner's side of DQN: the online and target networks, the optimiser and the update."""
 
-    def __init__(self, cfg: TrainConfig, n_in: int, n_out: int, scale: np.ndarray):
+    def __init__(self, cfg: Algorithm, n_in: int, n_out: int, scale: np.ndarray, seed: int = 0):
         self.cfg = cfg
-        torch.manual_seed(cfg.seed)
+        torch.manual_seed(seed)
         self.spec = NetworkSpec(hidden=tuple(cfg.hidden), dueling=cfg.dueling)
         self.q = QNetwork(n_in, n_out, self.spec, scale)
         self.target = QNetwork(n_in, n_out, self.spec, scale)
@@ -93,15 +94,15 @@ class DQN:
         self.updates = 0
         self.n_in, self.n_out = n_in, n_out
 
-    def update(self, b: dict) -> tuple[float, np.ndarray]:
-        """One gradient step on a batch (numpy arrays from the replay); returns (loss, |TD error|)."""
-        obs = torch.from_numpy(b["obs"])
-        act = torch.from_numpy(b["action"])
-        rew = torch.from_numpy(b["reward"])
-        nxt = torch.from_numpy(b["next_obs"])
-        notdone = 1.0 - torch.from_numpy(b["done"])
-        disc = torch.from_numpy(b["discount"])
-        w = torch.from_numpy(b["weight"])
+    def update(self, b: Batch) -> tuple[float, np.ndarray]:
+        """One gradient step on a batch from the replay; returns (loss, |TD error|)."""
+        obs = torch.from_numpy(b.obs)
+        act = torch.from_numpy(b.action)
+        rew = torch.from_numpy(b.reward)
+        nxt = torch.from_numpy(b.next_obs)
+        notdone = 1.0 - torch.from_numpy(b.done)
+        disc = torch.from_numpy(b.discount)
+        w = torch.from_numpy(b.weight)
         with torch.no_grad():
             q_next_target = self.target(nxt)
             if self.cfg.double:
@@ -119,13 +120,17 @@ class DQN:
             nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.grad_clip)
         self.opt.step()
         self.updates += 1
+        return loss.item(), td.detach().abs().numpy()
+
+    def update_target(self) -> None:
+        """After an update: every ``target_update`` updates copy Q into Q^ (step 9), or with ``tau`` < 1
+        move Q^ that far toward Q (Polyak averaging)."""
         if self.cfg.tau < 1.0:
             with torch.no_grad():
                 for p, tp in zip(self.q.parameters(), self.target.parameters()):
                     tp.lerp_(p, self.cfg.tau)
         elif self.updates % self.cfg.target_update == 0:
             self.target.load_state_dict(self.q.state_dict())
-        return loss.item(), td.detach().abs().numpy()
 
     def numpy_params(self) -> dict[str, np.ndarray]:
         return self.q.named_numpy()

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from rlnav.agent.encoding import Encoder
+from rlnav.agent.replay import Batch
 
 
 class QTable:
@@ -47,9 +48,10 @@ class QTable:
         self.updates += 1
         return td
 
-    def update(self, b: dict) -> tuple[float, np.ndarray]:
-        td = np.array([self.update_one(b["obs"][i], b["action"][i], b["reward"][i], b["next_obs"][i],
-                                       b["done"][i], b["discount"][i]) for i in range(len(b["action"]))])
+    def update(self, b: Batch) -> tuple[float, np.ndarray]:
+        """Each transition of a replayed batch in turn; returns (mean squared TD error, |TD error|)."""
+        td = np.array([self.update_one(*row) for row in zip(b.obs, b.action, b.reward, b.next_obs, b.done,
+                                                              b.discount)])
         return float(np.mean(td ** 2)) if len(td) else 0.0, np.abs(td)
 
     # ------------------------------------------------------------ model file / checkpoints

@@ -11,8 +11,21 @@
 from __future__ import annotations
 
 import collections
+from typing import NamedTuple
 
 import numpy as np
+
+
+class Batch(NamedTuple):
+    """A minibatch of stored transitions, arrays of one row per transition."""
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray          # the k-step return
+    next_obs: np.ndarray
+    done: np.ndarray            # 1: terminal, no bootstrap
+    discount: np.ndarray        # gamma^k of the bootstrap
+    weight: np.ndarray          # importance-sampling weight (1 without prioritized replay)
+    index: np.ndarray           # where in the buffer (prioritized replay's update)
 
 
 class ReplayBuffer:
@@ -41,16 +54,15 @@ class ReplayBuffer:
         self.added += 1
         return i
 
-    def _batch(self, idx: np.ndarray) -> dict:
-        return {"obs": self.obs[idx], "action": self.action[idx], "reward": self.reward[idx],
-                "next_obs": self.next_obs[idx], "done": self.done[idx], "discount": self.discount[idx],
-                "index": idx, "weight": np.ones(len(idx), dtype=np.float32)}
+    def _batch(self, idx: np.ndarray, weight: np.ndarray | None = None) -> Batch:
+        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.done[idx],
+                     self.discount[idx], np.ones(len(idx), dtype=np.float32) if weight is None else weight, idx)
 
-    def sample(self, n: int) -> dict:
+    def sample(self, n: int) -> Batch:
         return self._batch(self.rng.integers(0, self.size, n))
 
     def update_priorities(self, idx, td_error) -> None:
-        pass
+        """Uniform replay has no priorities (see :class:`PrioritizedReplay`)."""
 
     # checkpointing
     def state_dict(self) -> dict:
@@ -94,7 +106,7 @@ class PrioritizedReplay(ReplayBuffer):
         self._set(np.array([i]), np.array([self.max_priority ** self.alpha]))
         return i
 
-    def sample(self, n: int) -> dict:
+    def sample(self, n: int) -> Batch:
         total = self.tree[1]
         u = (np.arange(n) + self.rng.random(n)) * (total / n)       # stratified
         j = np.ones(n, dtype=np.int64)
@@ -106,9 +118,7 @@ class PrioritizedReplay(ReplayBuffer):
         idx = np.minimum(j - self.leaves, self.size - 1)
         p = self.tree[idx + self.leaves] / total
         w = (self.size * np.maximum(p, 1e-12)) ** (-self.beta)
-        b = self._batch(idx)
-        b["weight"] = (w / w.max()).astype(np.float32)
-        return b
+        return self._batch(idx, (w / w.max()).astype(np.float32))
 
     def update_priorities(self, idx, td_error) -> None:
         p = np.abs(np.asarray(td_error, dtype=np.float64)) + self.eps

@@ -50,12 +50,12 @@ from rlnav.sim.run import RunRecorder
 from rlnav.sim.world import LidarConfig, Perturbation, World
 
 ENV_ID = "rlnav/Navigation-v0"
-STAGE_SEP = "+"
+STAGE_SEP = ","                      # as the sim lists its scenarios
 
 
 def load_stage(name: str) -> list[Scenario]:
-    """A training stage: one scenario (a file or a shipped name), or several joined by ``+``
-    (``train_box_near+train_box_cross``): run ``seed`` of the stage is run ``seed`` of its scenario number
+    """A training stage: one scenario (a file or a shipped name), or a comma list of them
+    (``train_near,train_cross``): run ``seed`` of the stage is run ``seed`` of its scenario number
     ``seed % n``, so consecutive episodes (and the evaluation's fixed seeds) take them in turn."""
     parts = [p.strip() for p in str(name).split(STAGE_SEP) if p.strip()]
     if not parts:
@@ -182,7 +182,7 @@ class NavCore:
         self.world, self.lidar = self._worlds[i]
 
     def set_stage(self, name: str) -> None:
-        """Switch to the stage ``name`` (a scenario, or several joined by ``+``: the curriculum's next
+        """Switch to the stage ``name`` (a scenario, or a comma list of them: the curriculum's next
         stage); nothing if it is the current one."""
         if name == self.stage_name:
             return

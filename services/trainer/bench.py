@@ -1,4 +1,4 @@
-"""``rlnav bench train``: the training figures of issue 3.
+"""``rlnav bench train``: the training figures (sample efficiency, SB3 beside ours, sim-to-real, throughput).
 
     rlnav bench train [--parts efficiency,sb3,throughput] [--configs default,paper] [--agents dqn,qlearning]
                       [--seeds 0,1,2] [--json OUT]
@@ -9,7 +9,7 @@
   seeds (a run that never gets there within its budget counts as its budget, marked ``not reached``).
   The budget is 600 episodes for ``default`` and 1,200 for ``paper`` unless ``--episodes`` says.
 - ``sb3``: Stable-Baselines3's DQN with its default hyper-parameters on ``rlnav/Navigation-v0``
-  (train_stage2, the same state and actions) for as many environment steps as our median default run
+  (the default's last stage, the same state and actions) for as many environment steps as our median default run
   took, then 100 greedy runs on the same evaluation seeds: its success rate and wall-clock beside ours,
   as ratios, measured in this one run.
 - ``simreal``: each sim-to-real randomisation (lidar noise and dropped beams, one period of latency,
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import statistics
-import subprocess
 import time
 
 import numpy as np
@@ -99,10 +98,10 @@ def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
     import rlnav.sim.env  # noqa: F401
     from rlnav.agent.config import preset
     from rlnav.agent.model import ModelFile
-    from services.trainer.learning import Evaluator
+    from services.trainer.evaluation import Evaluator
     torch.set_num_threads(1)
     cfg = preset("default")
-    kw = {"scenario": cfg.curriculum[-1], "actions": cfg.actions, "encoding": cfg.encoding.to_dict(),
+    kw = {"scenario": cfg.curriculum.stages[-1], "actions": cfg.actions, "encoding": cfg.encoding.to_dict(),
           "reward": cfg.reward.to_dict()}
     env = gym.make("rlnav/Navigation-v0", **kw)
     t0 = time.perf_counter()
@@ -112,7 +111,7 @@ def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
     ev_env = gym.make("rlnav/Navigation-v0", **kw).unwrapped
     reached = 0
     for i in range(100):
-        obs, _ = ev_env.reset(seed=cfg.eval_seed + i)
+        obs, _ = ev_env.reset(seed=cfg.evaluation.eval_seed + i)
         while True:
             a, _ = model.predict(obs, deterministic=True)
             obs, r, term, trunc, info = ev_env.step(int(a))
@@ -120,10 +119,10 @@ def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
                 break
         reached += info["outcome"] == "reached"
     res = {"steps": int(steps), "sb3_wall_s": round(wall, 1), "sb3_success": reached / 100,
-           "scored": "bare greedy policy, training ends, 100 runs of train_stage2 (seeds 1,000,000+)"}
+           "scored": f"bare greedy policy, training ends, 100 runs of {kw['scenario']} (seeds 1,000,000+)"}
     if ours:
         ev = Evaluator(cfg)
-        mine = ev.evaluate(ModelFile.load(ours["model"]), cfg.curriculum[-1], 100, as_trained=True)["success"]
+        mine = ev.evaluate(ModelFile.load(ours["model"]), cfg.curriculum.stages[-1], 100, as_trained=True)["success"]
         ev.close()
         res.update(ours_success=mine, ours_wall_s=ours["wall_s"],
                    success_ratio_ours_over_sb3=round(mine / res["sb3_success"], 2) if res["sb3_success"] else None,
@@ -134,7 +133,8 @@ def sb3(steps: int, ours: dict | None, seed: int = 0, say=print) -> dict:
     return res
 
 
-# randomisation while training (TrainConfig fields) -> the perturbed world it is evaluated on
+# randomisation while training (fields of the config's randomisation section) -> the perturbed world
+# it is evaluated on
 SIMREAL = {
     "lidar": ({"lidar_noise": 0.03, "lidar_dropout": 0.1}, {"lidar": {"noise_std": 0.03, "dropout": 0.1}}),
     "latency": ({"latency_steps": 1}, {"perturbation": {"latency_steps": 1}}),
@@ -153,7 +153,7 @@ def _perturbed(world: dict):
 def simreal(which, seed, episodes, run_dir, baseline_model: str | None, say=print) -> dict:
     from rlnav.agent.config import preset
     from rlnav.agent.model import ModelFile
-    from services.trainer.learning import Evaluator
+    from services.trainer.evaluation import Evaluator
     from services.trainer.train import train_in_process
     base_cfg = preset("default").replace(seed=seed, episodes=episodes or 600, stop_at_target=True)
     out = {}
@@ -184,62 +184,69 @@ def simreal(which, seed, episodes, run_dir, baseline_model: str | None, say=prin
 
 
 def throughput(seconds: float, say=print) -> dict:
-    from rlnav.agent.config import preset
-    from rlnav.bus import Bus
-    from services.trainer.learning import Learner, RunFiles, TrainingRun
     import tempfile
+    import threading
 
-    from rlnav.procs import free_port, rlnav_argv, wait_port
+    from rlnav.agent.actions import ActionSet
+    from rlnav.agent.config import preset
+    from rlnav.agent.dqn import DQN
+    from rlnav.agent.encoding import Encoder
+    from rlnav.agent.replay import ReplayBuffer
+    from rlnav.bus import Bus
+    from rlnav.procs import Supervisor, rlnav_argv, start_router
+    from rlnav.runtime import set_torch_threads
+    from services.trainer.files import RunFiles
+    from services.trainer.loop import train
+    from services.trainer.run import Run
     from services.trainer.service import TrainerNode
 
+    def quiet(*a, **k):
+        pass
+
     out = {}
+    cfg = preset("default").replace(learning_starts=10**9, episodes=10**9, eval_every=10**9,
+                                    stage_check_every=10**9, **{"curriculum.stages": ("train_stage2",)})
     for k in (1, 2):
-        port = free_port()
-        ep = f"tcp/127.0.0.1:{port}"
-        procs = [subprocess.Popen(rlnav_argv("router", "--listen", ep), stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL)]
-        try:
-            wait_port(port)
-            cfg = preset("default").replace(learning_starts=10**9, episodes=10**9, eval_every=10**9,
-                                            stage_check_every=10**9, curriculum=("train_stage2",))
-            with tempfile.TemporaryDirectory() as d, Bus(connect=[ep]) as bus:
-                node = TrainerNode(bus, TrainingRun(cfg, "bench-throughput", RunFiles(d), say=lambda *a, **k: None),
-                                   say=lambda *a, **k: None)
+        with Supervisor(quiet=True) as sup, tempfile.TemporaryDirectory() as d:
+            ep = start_router(sup)
+            with Bus(connect=[ep]) as bus:
+                run = Run(cfg, "bench-throughput", RunFiles(d), say=quiet)
+                node = TrainerNode(bus, run, say=quiet)
                 for i in range(k):
-                    procs.append(subprocess.Popen(rlnav_argv("worker", "--robot", f"bench{i}", "--connect", ep),
-                                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                    sup.start(f"bench{i}", rlnav_argv("worker", "--robot", f"bench{i}", "--connect", ep), restart=False)
+                stop = threading.Event()
+                learner = threading.Thread(target=train, args=(run, node, stop))
+                learner.start()
                 end = time.monotonic() + 60
-                while node.run.learner.transitions == 0 and time.monotonic() < end:
-                    node.step()
-                n0, t0 = node.run.learner.transitions, time.perf_counter()
-                while time.perf_counter() - t0 < seconds:
-                    node.step()
-                rate = (node.run.learner.transitions - n0) / (time.perf_counter() - t0)
+                while run.transitions == 0 and time.monotonic() < end:
+                    time.sleep(0.05)
+                n0, t0 = run.transitions, time.perf_counter()
+                time.sleep(seconds)
+                rate = (run.transitions - n0) / (time.perf_counter() - t0)
+                stop.set()
+                learner.join()
                 out[f"transitions_per_s_K{k}"] = round(rate, 1)
-                out[f"dropped_K{k}"] = node.run.learner.dropped + node.transitions.overflow
+                out[f"dropped_K{k}"] = run.dropped + node.transitions.overflow
                 say(f"[bench] trainer ingests {rate:.0f} transitions/s over Zenoh from {k} worker(s)")
                 node.close()
-        finally:
-            for p in procs[::-1]:
-                p.terminate()
-            for p in procs:
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-    from rlnav.runtime import set_torch_threads
     set_torch_threads(1)
-    for bs in sorted({64, preset("default").batch_size}):
-        L = Learner(preset("default").replace(batch_size=bs, learning_starts=1000, train_freq=1))
-        rng = np.random.default_rng(0)
-        for i in range(6000):         # 1,500 to pass learning_starts, then 4,500 owed updates
-            L.ingest("bench", rng.random(L.obs_dim).astype(np.float32), int(rng.integers(L.n_actions)), 0.0,
-                     rng.random(L.obs_dim).astype(np.float32), False, False)
-            if i == 1500:
-                L.owed()          # updates are owed from here
-        L.train(200)
+    base = preset("default")
+    dim, n_actions = base.encoding.dim, len(ActionSet.named(base.actions))
+    rng = np.random.default_rng(0)
+    for bs in sorted({64, base.algorithm.batch_size}):
+        dqn = DQN(base.algorithm, dim, n_actions, Encoder(base.encoding).scale)
+        buf = ReplayBuffer(6000, dim)
+        for _ in range(6000):
+            buf.add(rng.random(dim), int(rng.integers(n_actions)), 0.0, rng.random(dim), False, 0.99)
+
+        def update():
+            dqn.update(buf.sample(bs))
+            dqn.update_target()
+        for _ in range(200):
+            update()
         t0 = time.perf_counter()
-        L.train(1000)
+        for _ in range(1000):
+            update()
         rate = 1000 / (time.perf_counter() - t0)
         out[f"updates_per_s_batch{bs}"] = round(rate, 1)
         say(f"[bench] learner: {rate:.0f} gradient updates/s at batch {bs} (64-128-32 net, torch, 1 thread)")

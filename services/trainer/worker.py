@@ -6,9 +6,10 @@ It needs no training configuration of its own: it waits for the trainer's status
 (``rlnav/trainer/status``), builds its environment from the configuration there (encoding, actions,
 reward, randomisation), acts epsilon-greedy with the status's epsilon on the latest weights
 (``rlnav/trainer/weights``, numpy only, no torch) and publishes its transitions in batches on
-``rlnav/trainer/transitions/<robot>``, with a heartbeat every second. It runs the stage the status
-names (the curriculum) unless ``--scenario`` fixes one. A new run id on the status rebuilds it; a
-trainer that goes quiet pauses it (it keeps its heartbeat) until the trainer is back.
+``rlnav/trainer/transitions/<robot>``. It holds a Zenoh liveliness token on
+``rlnav/trainer/workers/<robot>`` for as long as it runs, so the trainer sees it come and go. It runs
+the stage the status names (the curriculum) unless ``--scenario`` fixes one. A new run id on the status
+rebuilds it; a trainer that goes quiet pauses it until the trainer is back.
 """
 
 from __future__ import annotations
@@ -21,10 +22,11 @@ import numpy as np
 from rlnav.agent.config import TrainConfig
 from rlnav.agent.model import ModelError, ModelFile
 from rlnav.bus import Bus, add_bus_args
-from rlnav.messages import DecodeError, pack, unpack
+from rlnav.messages import DecodeError, unpack
 from rlnav.protocol import TrainerKeys
 from rlnav.runtime import stop_on_signals
 from services.trainer import wire
+from services.trainer.loop import Actor, Step
 
 TRAINER_QUIET_S = 5.0      # no status for this long: pause
 
@@ -44,8 +46,7 @@ class WorkerNode:
         self.status: dict | None = None
         self.status_at = -1e9
         self.episodes = 0
-        self.steps = 0
-        self._hb_at = 0.0
+        bus.declare_token(TrainerKeys.worker_of(robot))
 
     # ------------------------------------------------------------ inputs
 
@@ -78,18 +79,11 @@ class WorkerNode:
                 self.actor.set_model(m, int(m.metrics.get("version", 0)))
             except (ModelError, ValueError, TypeError, KeyError) as e:   # e.g. weights of another run's shape
                 self.bus.count_drop(TrainerKeys.weights, e)
-        now = time.monotonic()
-        if now - self._hb_at >= 1.0:
-            self._hb_at = now
-            self.bus.put(TrainerKeys.heartbeat_of(self.robot), pack({
-                "robot": self.robot, "episodes": self.episodes, "steps": self.steps, "run_id": self.run_id,
-                "model_version": -1 if self.actor is None else self.actor.model_version, "stamp": time.time()}))
 
     def _build(self, run_id: str, cfg: TrainConfig) -> None:
-        from services.trainer.learning import Actor
         if self.actor is not None:
             self.actor.close()
-        self.actor = Actor(cfg, robot=self.robot, scenario=self.fixed_scenario or cfg.curriculum[0], seed=self.seed)
+        self.actor = Actor(cfg, robot=self.robot, stage=self.fixed_scenario, seed=self.seed)
         self.run_id = run_id
         self.say(f"[rlnav] worker {self.robot}: joined run {run_id}", flush=True)
 
@@ -101,48 +95,46 @@ class WorkerNode:
 
     def episode(self, stop) -> None:
         st = self.status
-        scen = self.fixed_scenario or st.get("stage") or self.actor.cfg.curriculum[0]
+        scen = self.fixed_scenario or st.get("stage") or self.actor.cfg.curriculum.stages[0]
         try:
-            self.actor.set_scenario(scen)
+            self.actor.env.set_stage(scen)
         except (ValueError, OSError) as e:     # a stage this worker cannot load: stay on the current one
             self.bus.count_drop(TrainerKeys.status, e)
         eps = st.get("epsilon", 1.0)
         eps = min(1.0, max(0.0, float(eps))) if isinstance(eps, (int, float)) and eps == eps else 1.0
         seed = self.seed + self.episodes
-        pending = {"obs": [], "action": [], "reward": [], "next_obs": [], "terminated": [], "ended": []}
-        first = [0]
-        step_i = [0]
-
-        def flush(record=None):
-            if not pending["obs"]:
-                return
-            self.bus.put(self.key, wire.encode_batch(
-                self.robot, np.asarray(pending["obs"]), pending["action"], pending["reward"],
-                np.asarray(pending["next_obs"]), pending["terminated"], pending["ended"], run_id=self.run_id,
-                episode=self.episodes, seed=seed, first_step=first[0], model_version=self.actor.model_version,
-                record=record))
-            for v in pending.values():
-                v.clear()
-            first[0] = step_i[0]
-
-        def on_step(o, a, r, n, term, ended):
-            for k, v in zip(pending, (o, a, r, n, term, ended)):
-                pending[k].append(v)
-            step_i[0] += 1
-            if len(pending["obs"]) >= self.batch and not ended:
-                flush()
-                self.poll()     # weights and heartbeat between batches
+        actor = self.actor
+        actor.begin(seed, eps)
+        batch: list[Step] = []
+        first = 0
+        while True:
+            s = actor.step()
+            batch.append(s)
+            if s.ended or len(batch) >= self.batch:
+                self._send(batch, seed, first)
+                first += len(batch)
+                batch = []
+            if s.ended:
+                break
+            if not batch:
+                self.poll()     # weights between batches
                 while self.status is not None and self.status.get("accepting") is False and not stop.is_set() \
                         and time.monotonic() - self.status_at < TRAINER_QUIET_S:
                     stop.wait(0.01)   # the learner is behind: wait for it (the replay ratio holds)
                     self.poll()
-
-        rec = self.actor.run(seed, eps, on_step)
-        flush(rec)
+                if self.actor is not actor:
+                    return            # a new run: the rest of this episode belongs to none
         self.episodes += 1
-        self.steps += rec["length"]
 
-    def loop(self, stop, max_episodes: int | None = None) -> None:
+    def _send(self, steps: list[Step], seed: int, first_step: int) -> None:
+        """One batch of this episode's steps (the last one's record with it, if it ends the episode)."""
+        self.bus.put(self.key, wire.encode_batch(
+            self.robot, np.asarray([s.obs for s in steps]), [s.action for s in steps], [s.reward for s in steps],
+            np.asarray([s.next_obs for s in steps]), [s.terminated for s in steps], [s.ended for s in steps],
+            run_id=self.run_id, episode=self.episodes, seed=seed, first_step=first_step,
+            model_version=self.actor.model_version, record=steps[-1].record))
+
+    def loop(self, stop) -> None:
         while not stop.is_set():
             self.poll()
             if self.status is not None and self.status.get("state") in ("finished", "stopped") \
@@ -152,8 +144,6 @@ class WorkerNode:
                 stop.wait(0.1)
                 continue
             self.episode(stop)
-            if max_episodes is not None and self.episodes >= max_episodes:
-                return
 
     def close(self) -> None:
         if self.actor is not None:
