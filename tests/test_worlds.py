@@ -112,6 +112,7 @@ def test_cli_writes_the_same_files_twice(tmp_path, capsys):
     (["--family", "rooms", "--seeds", "a:3"], "seeds are integers"),
     (["--family", "rooms", "--seeds", "2.5"], "seeds are integers"),
     (["--family", "corridor", "--seeds", "0", "--size", "0.5"], "too small for the robot"),
+    (["--family", "rooms", "--seeds", "0", "--size", "500"], "larger than the 30 m"),
     (["--family", "pillars", "--seeds", "0:2", "--split", "train"], "held out for the test split"),
     (["--family", "rooms", "--seeds", "9990:10010", "--split", "train"], "not all in the train split"),
 ])

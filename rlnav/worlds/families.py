@@ -135,9 +135,10 @@ def corridor(rng: np.random.Generator, size: float) -> Draft:
 
 
 def rooms(rng: np.random.Generator, size: float) -> Draft:
-    """A size x size m building of 2 x 2 or 3 x 3 rooms, joined by 0.8 to 1.0 m doors along a random
-    spanning tree (and sometimes one door more); the goal lies in the room farthest through the doors."""
-    k = min(int(rng.integers(2, 4)), int(size // 2.0))
+    """A size x size m building of k x k rooms 2.5 to 4 m across (2 x 2 or 3 x 3 in 8 m), joined by 0.8
+    to 1.0 m doors along a random spanning tree (and sometimes one door more); the goal lies in the room
+    farthest through the doors."""
+    k = min(max(int(round(size / rng.uniform(2.5, 4.0))), 2), int(size // 2.0))
     side, t = size / k, int(round(WALL / CELL))
     N = int(round(size / CELL))
     occ = np.zeros((N, N), bool)

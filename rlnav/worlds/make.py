@@ -28,6 +28,7 @@ RES = 0.025           # m, the passability grid: fine enough that a 0.3 m gap (2
 # half a diagonal of a centre (distances are 1-Lipschitz).
 FOOTPRINT = RADIUS + RES * math.sqrt(2) / 2
 WALKER_CLEARANCE = 0.3      # m between the robot's body at its start and any walker's sweep
+MAX_SIZE = 30.0       # m: the check's grid grows with the square of the size
 DRAWS = 200           # draws tried for one seed before the options are called impossible
 REAL_SPEED = 0.22     # m/s, the real Burger: time limits leave it 4 times the shortest way's time
 
@@ -133,6 +134,9 @@ def make_world(family: str, seed: int, *, size: float | None = None, boxes: int 
     if size < fam.min_size:
         raise WorldError(f"a {family} world of size {size:g} m is too small for the robot (radius {RADIUS} m): "
                          f"it needs {fam.min_size:g} m or more")
+    if size > MAX_SIZE:
+        raise WorldError(f"a {family} world of size {size:g} m is larger than the {MAX_SIZE:g} m its checks' "
+                         f"{RES} m grid allows")
     name = world_name(family, seed, {"size": None if size == fam.size else size,
                                      "boxes": boxes, "posts": posts, "walkers": walkers})
     rejected: Counter = Counter()
