@@ -2,6 +2,7 @@
 progress checkers, smoother, and the learned plugins' refusal of the wrong model."""
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -11,26 +12,32 @@ from rlnav.agent.encoding import EncodingConfig
 from rlnav.agent.model import ModelFile, NetworkSpec
 from rlnav.messages import Scan
 from rlnav.profile import PROFILES
-from rlnav.control import core as core_mod
-from rlnav.control.core import CoreParams, LocalPlanner, PlannerCore, safety_limit
+from rlnav.control import plugin as plugin_mod
+from rlnav.control.core import CoreParams, PlannerCore, safety_limit
+from rlnav.control.plugin import LocalPlanner
 
 P = PROFILES["burger_sim"]
 PLAN = np.column_stack([np.linspace(0, 6, 31), np.zeros(31)])
+
+
+@dataclass(frozen=True)
+class RecklessParams:
+    w: float = 0.0
 
 
 class Reckless(LocalPlanner):
     """A plugin that always asks for full speed ahead (and a turn when told): the safety layer must
     stop it whatever it says."""
     name = "reckless"
-    DEFAULTS = {"w": 0.0}
+    Params = RecklessParams
 
     def compute_velocity(self, pose, velocity, scan):
-        return self.profile.max_v, self.params["w"]
+        return self.profile.max_v, self.params.w
 
 
 @pytest.fixture
 def reckless(monkeypatch):
-    monkeypatch.setitem(core_mod.PLUGINS, "reckless", f"{__name__}:Reckless")
+    monkeypatch.setitem(plugin_mod.PLUGINS, "reckless", f"{__name__}:Reckless")
     return "reckless"
 
 
@@ -51,11 +58,23 @@ def test_unknown_plugin_lists_the_known_ones():
         assert name in str(e.value)
 
 
-def test_unknown_parameter_is_refused():
-    with pytest.raises(ValueError, match="unknown parameter"):
+def test_unknown_parameter_or_a_value_of_the_wrong_type_is_refused():
+    with pytest.raises(ValueError, match="dwa: unknown parameter.*alpah.*known: alpha"):
         PlannerCore("dwa", P, params={"alpah": 1.0})
-    with pytest.raises(ValueError, match="unknown core parameter"):
+    with pytest.raises(ValueError, match="core: unknown parameter"):
         PlannerCore("dwa", P, core_params={"goal_tol": 0.1})
+    for bad in ({"iterations": 4.5}, {"homotopy": 1}, {"dt_ref": "0.3"}, {"dt_ref": float("nan")}):
+        with pytest.raises(ValueError, match="teb: parameter"):
+            PlannerCore("teb", P, params=bad)
+    with pytest.raises(ValueError, match="takes no model"):
+        PlannerCore("dwa", P, model="models/dqn_default.rlnav")
+
+
+def test_parameters_are_typed_and_default_to_the_documented_values():
+    teb = PlannerCore("teb", P, params={"iterations": 4, "dt_ref": 1}).plugin.params
+    assert (teb.iterations, teb.dt_ref, teb.max_lookahead) == (4, 1.0, 3.0) and isinstance(teb.dt_ref, float)
+    c = PlannerCore("dwa", P, core_params={"smoother": False})
+    assert c.p == CoreParams(smoother=False) and c.plugin.params.sim_time == 1.7
 
 
 def test_free_scan_lets_reckless_plugin_drive(reckless):

@@ -46,8 +46,11 @@ def test_scripted_client_drives_scn1c_through_zenoh_lockstep(router, procs):
             if item is None or odom is None:
                 continue
             scan = m.decode_scan(item[1])
+            if stamps and scan.stamp == stamps[-1]:
+                continue                                        # answered already (got twice)
             stamps.append(scan.stamp)
             cmd, wp = follow(odom, wp)
+            cmd.stamp = scan.stamp
             bus.put(keys.cmd_vel, m.encode_twist(cmd))
             n += 1
         assert outcome == "reached", (outcome, n, odom)

@@ -17,102 +17,22 @@ Use it in process (the trainer's greedy evaluation does)::
     # ``scan_stamp`` when the data's age is measured on another clock (the service uses receive times).
 
 ``status`` is one of ``idle`` (no plan), ``no_data``, ``stale``, ``estop``, ``arrived``, ``driving``,
-``slowdown``, ``safety_stop``, ``recovery``, ``plugin_error``. Plugins implement :class:`LocalPlanner`
-and are chosen by name (:data:`PLUGINS`); an unknown name lists the known ones.
+``slowdown``, ``safety_stop``, ``recovery``, ``plugin_error``. Plugins implement
+:class:`rlnav.control.plugin.LocalPlanner` and are chosen by name (``PLUGINS`` there); an unknown name
+lists the known ones.
 """
 
 from __future__ import annotations
 
-import importlib
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from rlnav.geometry import closest_point_on_path, wrap_angle
+from rlnav.control.plugin import make_plugin, scan_points_robot, typed_params
+from rlnav.geometry import wrap_angle
 from rlnav.messages import Scan
 from rlnav.profile import RobotProfile
-
-# name -> "module:class"; loaded on demand so a numpy-only plugin never imports torch.
-PLUGINS: dict[str, str] = {
-    "dqn": "rlnav.control.learned:DQNPlanner",
-    "qlearning": "rlnav.control.learned:QLearningPlanner",
-    "dwa": "rlnav.control.dwa:DWAPlanner",
-    "teb": "rlnav.control.teb:TEBPlanner",
-}
-
-
-class LocalPlanner:
-    """The plugin interface (Nav2's ``nav2_core::Controller``, trimmed to what we use)."""
-    name = "base"
-    DEFAULTS: dict = {}
-
-    def configure(self, profile: RobotProfile, params: dict | None = None) -> None:
-        params = dict(params or {})
-        unknown = set(params) - set(self.DEFAULTS)
-        if unknown:
-            raise ValueError(f"{self.name}: unknown parameter(s) {sorted(unknown)}; "
-                             f"known: {', '.join(sorted(self.DEFAULTS))}")
-        self.profile = profile
-        self.params = {**self.DEFAULTS, **params}
-
-    def set_plan(self, points: np.ndarray, goals) -> None:
-        self.plan = np.asarray(points, dtype=float).reshape(-1, 2)
-        self.goals = [tuple(map(float, g)) for g in goals]
-
-    def reset(self) -> None:
-        """Forget internal state (after a recovery or a new run)."""
-
-    def compute_velocity(self, pose, velocity, scan: Scan) -> tuple[float, float]:
-        raise NotImplementedError
-
-
-def make_plugin(name: str, profile: RobotProfile, params: dict | None = None, model=None) -> LocalPlanner:
-    if name not in PLUGINS:
-        raise ValueError(f"unknown planner plugin {name!r}; known: {', '.join(PLUGINS)}")
-    module, cls = PLUGINS[name].split(":")
-    plugin = getattr(importlib.import_module(module), cls)()
-    if model is not None or hasattr(plugin, "load_model"):
-        plugin.model_source = model
-    plugin.configure(profile, params)
-    return plugin
-
-
-# ---------------------------------------------------------------- scan helpers
-
-
-def scan_points_robot(scan: Scan, max_range: float | None = None) -> np.ndarray:
-    """Returns of a scan as (P, 2) points in the robot frame (beams with no return dropped)."""
-    r = np.asarray(scan.ranges, dtype=np.float64)
-    ok = np.isfinite(r) & (r < scan.range_max) & (r >= scan.range_min)
-    if max_range is not None:
-        ok &= r <= max_range
-    a = scan.angles()[ok]
-    r = r[ok]
-    return np.column_stack([r * np.cos(a), r * np.sin(a)])
-
-
-def scan_points_world(scan: Scan, pose, max_range: float | None = None) -> np.ndarray:
-    x, y, yaw = pose
-    p = scan_points_robot(scan, max_range)
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.column_stack([x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]])
-
-
-def carrot(plan: np.ndarray, pose, lookahead: float, goal=None) -> tuple[np.ndarray, float, float]:
-    """The point ``lookahead`` metres along the plan past the robot's closest point (pure-pursuit
-    carrot), never past ``goal`` (the next goal not yet reached, so an intermediate goal is not cut);
-    also the arc length of that closest point and the arc length where the carrot must stop."""
-    from rlnav.geometry import point_at_arclength, path_length
-    _, _, s, _ = closest_point_on_path(plan, pose[:2])
-    end = path_length(plan) if goal is None else goal_arclength(plan, goal)
-    return point_at_arclength(plan, min(s + lookahead, end)), s, end
-
-
-def goal_arclength(plan: np.ndarray, goal) -> float:
-    """Arc length along the plan of the point closest to ``goal``."""
-    return closest_point_on_path(plan, goal)[2]
-
 
 # ---------------------------------------------------------------- shared parts
 
@@ -120,9 +40,9 @@ def goal_arclength(plan: np.ndarray, goal) -> float:
 @dataclass
 class CoreParams:
     """Parameters of the shared parts; Nav2 defaults where Nav2 has one."""
-    control_period: float = 0.1        # s, 10 Hz (DESIGN.md)
+    control_period: float = 0.1        # s, 10 Hz
     goal_tolerance: float = 0.2        # m (paper Sect. 4: a 0.2 m circle around the goal)
-    stale_after: float = 0.5           # s, scan/odom older than this stop the robot (issue 4)
+    stale_after: float = 0.5           # s, scan/odom older than this stop the robot
     progress_radius: float = 0.5       # m, Nav2 SimpleProgressChecker.required_movement_radius
     progress_time: float = 10.0        # s, Nav2 SimpleProgressChecker.movement_time_allowance
     recovery_backup: float = 0.15      # m backed up first (Nav2 BackUp behaviour, shortened)
@@ -259,15 +179,11 @@ def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams) -> 
 class PlannerCore:
     """The controller server's logic for one robot (see the module docstring)."""
 
-    def __init__(self, plugin_name: str, profile: RobotProfile, model=None, params: dict | None = None,
-                 core_params: CoreParams | dict | None = None):
-        if isinstance(core_params, dict):
-            known = {f.name for f in fields(CoreParams)}
-            bad = set(core_params) - known
-            if bad:
-                raise ValueError(f"unknown core parameter(s) {sorted(bad)}; known: {', '.join(sorted(known))}")
-            core_params = replace(CoreParams(), **core_params)
-        self.p = core_params or CoreParams()
+    def __init__(self, plugin_name: str, profile: RobotProfile, model=None, params=None, core_params=None):
+        """``model``: a learned plugin's model (a path, the file's bytes, or a loaded model file);
+        ``params``: the plugin's parameters, ``core_params`` :class:`CoreParams` (each a mapping of
+        names to values, or the dataclass itself)."""
+        self.p = typed_params(CoreParams, core_params, "core")
         self.profile = profile
         self.plugin_name = plugin_name
         self.plugin = make_plugin(plugin_name, profile, params, model)
@@ -317,8 +233,6 @@ class PlannerCore:
     def load_model(self, data) -> None:
         """New weights for a learned plugin; raises ValueError for a plugin without a model or a
         model for another plugin/network (the old one stays)."""
-        if not hasattr(self.plugin, "load_model"):
-            raise ValueError(f"plugin {self.plugin_name!r} takes no model")
         self.plugin.load_model(data)
 
     # ------------------------------------------------------------ the decision

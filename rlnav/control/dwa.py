@@ -16,11 +16,12 @@ from the scan (the box is not in the map, paper Sect. 5).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from rlnav.control.plugin import LocalPlanner, carrot, scan_points_world
 from rlnav.geometry import wrap_angle
-from rlnav.control.core import LocalPlanner, carrot, scan_points_world
 
 
 def _smooth(G: np.ndarray) -> np.ndarray:
@@ -34,22 +35,25 @@ def _smooth(G: np.ndarray) -> np.ndarray:
     return np.where(ok, acc / np.maximum(cnt, 1.0), -np.inf)
 
 
+@dataclass(frozen=True)
+class DWAParams:
+    sim_time: float = 1.7         # s of forward simulation (dwa_local_planner default sim_time)
+    sim_dt: float = 0.1           # s between simulated poses
+    window_dt: float = 0.1        # s: the window is what the accelerations reach in one control period
+    v_samples: int = 11           # dwa_local_planner vx_samples (raised from 3 for a finer window)
+    w_samples: int = 21           # dwa_local_planner vth_samples default 20
+    alpha: float = 0.8            # heading weight (Fox et al. use 2 : 0.2 : 0.2 on normalised terms;
+    beta: float = 0.1             # clearance weight    we keep their ratio of heading to the others
+    gamma: float = 0.1            # velocity weight     but with the sum of weights 1)
+    dist_cap: float = 1.0         # m: clearance beyond this scores the same
+    lookahead: float = 0.5        # m: carrot distance along the plan beyond the arc's reach (max_v * sim_time)
+    min_clearance: float = 0.02   # m: arcs passing closer than this to a scanned point collide
+    brake_fraction: float = 0.8   # of max_acc_v assumed for the admissibility test
+
+
 class DWAPlanner(LocalPlanner):
     name = "dwa"
-    DEFAULTS = {
-        "sim_time": 1.7,         # s of forward simulation (dwa_local_planner default sim_time)
-        "sim_dt": 0.1,           # s between simulated poses
-        "window_dt": 0.1,        # s: the window is what the accelerations reach in one control period
-        "v_samples": 11,         # dwa_local_planner vx_samples (raised from 3 for a finer window)
-        "w_samples": 21,         # dwa_local_planner vth_samples default 20
-        "alpha": 0.8,            # heading weight (Fox et al. use 2 : 0.2 : 0.2 on normalised terms;
-        "beta": 0.1,             # clearance weight    we keep their ratio of heading to the others
-        "gamma": 0.1,            # velocity weight     but with the sum of weights 1)
-        "dist_cap": 1.0,         # m: clearance beyond this scores the same
-        "lookahead": 0.5,        # m: carrot distance along the plan beyond the arc's reach (max_v * sim_time)
-        "min_clearance": 0.02,   # m: arcs passing closer than this to a scanned point collide
-        "brake_fraction": 0.8,   # of max_acc_v assumed for the admissibility test
-    }
+    Params = DWAParams
 
     def reset(self) -> None:
         self.last_scores = None
@@ -58,11 +62,11 @@ class DWAPlanner(LocalPlanner):
         p, prof = self.params, self.profile
         x, y, yaw = pose
         v0, w0 = velocity
-        dv, dw = prof.max_acc_v * p["window_dt"], prof.max_acc_w * p["window_dt"]
-        vs = np.linspace(max(0.0, v0 - dv), max(min(prof.max_v, v0 + dv), 0.0), p["v_samples"])
-        ws = np.linspace(max(-prof.max_w, w0 - dw), min(prof.max_w, w0 + dw), p["w_samples"])
+        dv, dw = prof.max_acc_v * p.window_dt, prof.max_acc_w * p.window_dt
+        vs = np.linspace(max(0.0, v0 - dv), max(min(prof.max_v, v0 + dv), 0.0), p.v_samples)
+        ws = np.linspace(max(-prof.max_w, w0 - dw), min(prof.max_w, w0 + dw), p.w_samples)
         V, W = np.meshgrid(vs, ws, indexing="ij")
-        t = np.arange(1, int(round(p["sim_time"] / p["sim_dt"])) + 1) * p["sim_dt"]
+        t = np.arange(1, int(round(p.sim_time / p.sim_dt)) + 1) * p.sim_dt
         # exact arcs from the current pose: (nv, nw, T)
         th = yaw + W[..., None] * t
         straight = np.abs(W) < 1e-6
@@ -72,32 +76,32 @@ class DWAPlanner(LocalPlanner):
         Y = np.where(straight[..., None], y + V[..., None] * t * math.sin(yaw),
                      y - V[..., None] / Wsafe * (np.cos(th) - math.cos(yaw)))
 
-        reach = prof.max_v * p["sim_time"] + prof.radius + p["dist_cap"]
+        reach = prof.max_v * p.sim_time + prof.radius + p.dist_cap
         pts = scan_points_world(scan, pose, max_range=reach)
         if len(pts):
             d = np.sqrt((X[..., None] - pts[:, 0]) ** 2 + (Y[..., None] - pts[:, 1]) ** 2).min(axis=-1)
             d -= prof.radius                                      # clearance of the body: (nv, nw, T)
             # the robot's current clearance bounds an arc that only turns in place
-            hit = d < p["min_clearance"]
+            hit = d < p.min_clearance
             first = np.where(hit.any(-1), hit.argmax(-1), len(t))           # index of first contact
-            t_hit = np.where(first < len(t), t[np.minimum(first, len(t) - 1)] - p["sim_dt"], np.inf)
+            t_hit = np.where(first < len(t), t[np.minimum(first, len(t) - 1)] - p.sim_dt, np.inf)
             with np.errstate(invalid="ignore"):
                 travel = np.where(V > 0, V * t_hit, np.inf)
-            admissible = V <= np.sqrt(2.0 * np.maximum(travel, 0.0) * prof.max_acc_v * p["brake_fraction"])
+            admissible = V <= np.sqrt(2.0 * np.maximum(travel, 0.0) * prof.max_acc_v * p.brake_fraction)
             admissible |= (V == 0.0) & (first > 0)
-            clear = np.minimum(d.min(-1), p["dist_cap"])
+            clear = np.minimum(d.min(-1), p.dist_cap)
         else:
             admissible = np.ones_like(V, dtype=bool)
-            clear = np.full(V.shape, p["dist_cap"])
+            clear = np.full(V.shape, p.dist_cap)
 
-        look = prof.max_v * p["sim_time"] + p["lookahead"]
+        look = prof.max_v * p.sim_time + p.lookahead
         gx, gy = self.goals[0] if self.goals else self.plan[-1]       # the next goal, not cut
         target, _, _ = carrot(self.plan, pose, look, (gx, gy))
         if math.hypot(gx - x, gy - y) < look:
             target = np.array([gx, gy])
         # heading at the arc's end, or earlier where the arc would reach the target (near the goal)
-        reach_t = (math.hypot(target[0] - x, target[1] - y) - p["lookahead"]) / np.maximum(V, 1e-6)
-        k = np.clip(np.round(reach_t / p["sim_dt"]).astype(int) - 1, 0, len(t) - 1)[..., None]
+        reach_t = (math.hypot(target[0] - x, target[1] - y) - p.lookahead) / np.maximum(V, 1e-6)
+        k = np.clip(np.round(reach_t / p.sim_dt).astype(int) - 1, 0, len(t) - 1)[..., None]
         Xe, Ye, The = (np.take_along_axis(a, k, -1)[..., 0] for a in (X, Y, th))
         ang = np.arctan2(target[1] - Ye, target[0] - Xe) - The
         heading = 1.0 - np.abs(wrap_angle(ang)) / math.pi
@@ -110,7 +114,7 @@ class DWAPlanner(LocalPlanner):
 
         if not admissible.any():
             return 0.0, 0.0
-        G = p["alpha"] * norm(heading) + p["beta"] * norm(clear) + p["gamma"] * norm(vel)
+        G = p.alpha * norm(heading) + p.beta * norm(clear) + p.gamma * norm(vel)
         G = _smooth(np.where(admissible, G, -np.inf))
         i, j = np.unravel_index(int(np.argmax(G)), G.shape)
         self.last_scores = G

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from rlnav import global_planner
-from rlnav.control.core import PlannerCore, scan_points_world
+from rlnav.control.core import PlannerCore
+from rlnav.control.plugin import scan_points_world
 from rlnav.geometry import closest_point_on_path, resample_polyline
 from rlnav.messages import MAX_PATH_POSES, Episode, Scan
 

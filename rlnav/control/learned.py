@@ -9,34 +9,30 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rlnav.control.core import LocalPlanner
+from rlnav.control.plugin import LocalPlanner
 
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 
 
 class _LearnedPlanner(LocalPlanner):
     agent = ""
-    DEFAULTS = {}
-    model_source = None
 
-    def configure(self, profile, params=None):
-        super().configure(profile, params)
+    def configure(self, profile, params=None, model=None) -> None:
+        """``model``: a path, the file's bytes or a loaded model file; None for the default model."""
         from rlnav.agent.policy import load_policy       # numpy only, loaded with the plugin
-        src = self.model_source
-        if src is None:
-            src = MODELS_DIR / f"{self.agent}_default.rlnav"
-            if not src.exists():
-                raise ValueError(f"{self.name}: no model given (--model PATH) and no default {src}")
-        self.policy = load_policy(src, profile=profile, expect_agent=self.agent)
-        self.model_name = str(src) if not isinstance(src, (bytes, bytearray, memoryview)) else "<bytes>"
-        self.plan = None
+        if model is None:
+            model = MODELS_DIR / f"{self.agent}_default.rlnav"
+            if not model.exists():
+                raise ValueError(f"{self.name}: no model given (--model PATH) and no default {model}")
+        self.policy = load_policy(model, profile=profile, expect_agent=self.agent)
+        super().configure(profile, params)
 
-    def set_plan(self, points, goals):
+    def set_plan(self, points, goals) -> None:
         super().set_plan(points, goals)
         self.policy.reset(self.plan, self.goals)
 
-    def reset(self):
-        if getattr(self, "plan", None) is not None:
+    def reset(self) -> None:
+        if self.plan is not None:
             self.policy.reset(self.plan, self.goals)
 
     def load_model(self, data) -> None:

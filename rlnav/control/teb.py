@@ -32,46 +32,50 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from rlnav.control.plugin import LocalPlanner, goal_arclength, scan_points_world
 from rlnav.geometry import closest_point_on_path, path_length, point_at_arclength, resample_polyline, wrap_angle
-from rlnav.control.core import LocalPlanner, goal_arclength, scan_points_world
+
+
+@dataclass(frozen=True)
+class TEBParams:
+    dt_ref: float = 0.3                 # s, teb default
+    max_lookahead: float = 3.0          # m, teb max_global_plan_lookahead_dist default
+    min_samples: int = 5                # teb min_samples (3) raised for a smoother band
+    max_samples: int = 18               # teb max_samples 500; bounded for 10 Hz in numpy
+    min_obstacle_dist: float = 0.12     # m of clearance from the body (teb's Burger config: 0.1)
+    inflation_dist: float = 0.35        # m, teb inflation_dist (0.6 default, scaled to the Burger)
+    penalty_epsilon: float = 0.05       # teb penalty_epsilon 0.1, halved for the small robot
+    w_max_vel_x: float = 2.0            # teb weight_max_vel_x
+    w_max_vel_theta: float = 1.0        # teb weight_max_vel_theta
+    w_acc_lim_x: float = 1.0            # teb weight_acc_lim_x
+    w_acc_lim_theta: float = 1.0        # teb weight_acc_lim_theta
+    w_kinematics_nh: float = 1000.0     # teb weight_kinematics_nh
+    w_kinematics_forward: float = 1.0   # teb weight_kinematics_forward_drive
+    w_optimaltime: float = 1.0          # teb weight_optimaltime
+    w_obstacle: float = 50.0            # teb weight_obstacle
+    w_inflation: float = 0.1            # teb weight_inflation
+    max_vel_x_backwards: float = 0.2    # m/s, teb default 0.2 (capped by the profile)
+    iterations: int = 8                 # LM iterations per cycle (teb: 4 outer x 5 inner, warm-started)
+    homotopy: bool = True               # teb enable_homotopy_class_planning
+    max_classes: int = 4                # teb max_number_classes
+    max_obstacles: int = 2              # obstacles whose sides are explored (2^k seeds)
+    cluster_gap: float = 0.3            # m between scan points of one obstacle
+    keypoint_offset: float = 0.3        # m beyond an obstacle's side for a keypoint (+ radius)
+    selection_hysteresis: float = 0.85  # the current class's cost is scaled by this when choosing
+    switching_blocking: int = 0         # cycles a newly chosen class is kept if feasible (teb default 0)
+    obstacle_points: int = 150          # scan points kept (0.1 m voxel filter, nearest first)
+    feasibility_poses: int = 5          # teb feasibility_check_no_poses
+    shadow_depth: float = 0.5           # m: unseen space right behind a return counts as occupied
+    persistent_classes: bool = True     # keep and warm-start one band per class across cycles (as teb)
 
 
 class TEBPlanner(LocalPlanner):
     name = "teb"
-    DEFAULTS = {
-        "dt_ref": 0.3,                  # s, teb default
-        "max_lookahead": 3.0,           # m, teb max_global_plan_lookahead_dist default
-        "min_samples": 5,               # teb min_samples (3) raised for a smoother band
-        "max_samples": 18,              # teb max_samples 500; bounded for 10 Hz in numpy
-        "min_obstacle_dist": 0.12,      # m of clearance from the body (teb's Burger config: 0.1)
-        "inflation_dist": 0.35,         # m, teb inflation_dist (0.6 default, scaled to the Burger)
-        "penalty_epsilon": 0.05,        # teb penalty_epsilon 0.1, halved for the small robot
-        "w_max_vel_x": 2.0,             # teb weight_max_vel_x
-        "w_max_vel_theta": 1.0,         # teb weight_max_vel_theta
-        "w_acc_lim_x": 1.0,             # teb weight_acc_lim_x
-        "w_acc_lim_theta": 1.0,         # teb weight_acc_lim_theta
-        "w_kinematics_nh": 1000.0,      # teb weight_kinematics_nh
-        "w_kinematics_forward": 1.0,    # teb weight_kinematics_forward_drive
-        "w_optimaltime": 1.0,           # teb weight_optimaltime
-        "w_obstacle": 50.0,             # teb weight_obstacle
-        "w_inflation": 0.1,             # teb weight_inflation
-        "max_vel_x_backwards": 0.2,     # m/s, teb default 0.2 (capped by the profile)
-        "iterations": 8,                # LM iterations per cycle (teb: 4 outer x 5 inner, warm-started)
-        "homotopy": True,               # teb enable_homotopy_class_planning
-        "max_classes": 4,               # teb max_number_classes
-        "max_obstacles": 2,             # obstacles whose sides are explored (2^k seeds)
-        "cluster_gap": 0.3,             # m between scan points of one obstacle
-        "keypoint_offset": 0.3,         # m beyond an obstacle's side for a keypoint (+ radius)
-        "selection_hysteresis": 0.85,   # the current class's cost is scaled by this when choosing
-        "switching_blocking": 0,        # cycles a newly chosen class is kept if feasible (teb default 0)
-        "obstacle_points": 150,         # scan points kept (0.1 m voxel filter, nearest first)
-        "feasibility_poses": 5,         # teb feasibility_check_no_poses
-        "shadow_depth": 0.5,            # m: unseen space right behind a return counts as occupied
-        "persistent_classes": True,     # keep and warm-start one band per class across cycles (as teb)
-    }
+    Params = TEBParams
 
     def reset(self) -> None:
         self.prev_band: np.ndarray | None = None
@@ -79,10 +83,6 @@ class TEBPlanner(LocalPlanner):
         self.classes = 0
         self.kept = 0
         self.bands: dict = {}
-
-    def configure(self, profile, params=None):
-        super().configure(profile, params)
-        self.reset()
 
     # ------------------------------------------------------------ the problem
 
@@ -100,18 +100,18 @@ class TEBPlanner(LocalPlanner):
         proj = dx * c[:, :-1] + dy * s[:, :-1]
         v = proj / dT
         w = wrap_angle(np.diff(th, axis=1)) / dT
-        eps = p["penalty_epsilon"]
-        vmax, vback = prof.max_v, min(p["max_vel_x_backwards"], -prof.min_v if prof.min_v < 0 else 0.0)
-        r = [math.sqrt(p["w_optimaltime"]) * dT,
-             math.sqrt(p["w_max_vel_x"]) * (np.maximum(0, v - (vmax - eps)) + np.maximum(0, -v - (vback - eps))),
-             math.sqrt(p["w_max_vel_theta"]) * np.maximum(0, np.abs(w) - (prof.max_w - eps)),
-             math.sqrt(p["w_kinematics_nh"]) * ((c[:, :-1] + c[:, 1:]) * dy - (s[:, :-1] + s[:, 1:]) * dx),
-             math.sqrt(p["w_kinematics_forward"]) * np.maximum(0, -proj)]
+        eps = p.penalty_epsilon
+        vmax, vback = prof.max_v, min(p.max_vel_x_backwards, -prof.min_v if prof.min_v < 0 else 0.0)
+        r = [math.sqrt(p.w_optimaltime) * dT,
+             math.sqrt(p.w_max_vel_x) * (np.maximum(0, v - (vmax - eps)) + np.maximum(0, -v - (vback - eps))),
+             math.sqrt(p.w_max_vel_theta) * np.maximum(0, np.abs(w) - (prof.max_w - eps)),
+             math.sqrt(p.w_kinematics_nh) * ((c[:, :-1] + c[:, 1:]) * dy - (s[:, :-1] + s[:, 1:]) * dx),
+             math.sqrt(p.w_kinematics_forward) * np.maximum(0, -proj)]
         tm = 0.5 * (dT[:, 1:] + dT[:, :-1])
         acc_v = np.concatenate([(v[:, :1] - v0) / dT[:, :1], np.diff(v, axis=1) / tm], 1)
         acc_w = np.concatenate([(w[:, :1] - w0) / dT[:, :1], np.diff(w, axis=1) / tm], 1)
-        r.append(math.sqrt(p["w_acc_lim_x"]) * np.maximum(0, np.abs(acc_v) - (prof.max_acc_v - eps)))
-        r.append(math.sqrt(p["w_acc_lim_theta"]) * np.maximum(0, np.abs(acc_w) - (prof.max_acc_w - eps)))
+        r.append(math.sqrt(p.w_acc_lim_x) * np.maximum(0, np.abs(acc_v) - (prof.max_acc_v - eps)))
+        r.append(math.sqrt(p.w_acc_lim_theta) * np.maximum(0, np.abs(acc_w) - (prof.max_acc_w - eps)))
         return np.concatenate(r, axis=1)
 
     def _obstacle(self, z, start, goal, obst):
@@ -130,9 +130,9 @@ class TEBPlanner(LocalPlanner):
         dmin = dist[np.arange(len(q)), k]
         unit = diff[np.arange(len(q)), k] / np.maximum(dmin, 1e-9)[:, None]
         d = dmin - self.profile.radius
-        eps = p["penalty_epsilon"]
+        eps = p.penalty_epsilon
         out, jac = [], []
-        for w, bound in ((p["w_obstacle"], p["min_obstacle_dist"]), (p["w_inflation"], p["inflation_dist"])):
+        for w, bound in ((p.w_obstacle, p.min_obstacle_dist), (p.w_inflation, p.inflation_dist)):
             sw = math.sqrt(w)
             active = (bound + eps) - d > 0
             out.append(sw * np.maximum(0, (bound + eps) - d))
@@ -163,7 +163,7 @@ class TEBPlanner(LocalPlanner):
         r = full(z)
         cost, lam, h = float(r @ r), 1e-3, 1e-5
         eye = np.eye(len(z))
-        for _ in range(self.params["iterations"]):
+        for _ in range(self.params.iterations):
             rk = f(z[None])[0]
             ro, Jo = self._obstacle(z, start, goal, obst)
             J = np.hstack([(f(z + h * eye) - rk) / h, Jo])    # (nz, m): row j = d r / d z_j
@@ -189,10 +189,10 @@ class TEBPlanner(LocalPlanner):
         """Split scan points (in beam order) into obstacles at gaps wider than ``cluster_gap``."""
         if len(pts) == 0:
             return []
-        gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1) > self.params["cluster_gap"]
+        gaps = np.linalg.norm(np.diff(pts, axis=0), axis=1) > self.params.cluster_gap
         cuts = np.nonzero(gaps)[0] + 1
         parts = np.split(pts, cuts)
-        if len(parts) > 1 and np.linalg.norm(parts[0][0] - parts[-1][-1]) <= self.params["cluster_gap"]:
+        if len(parts) > 1 and np.linalg.norm(parts[0][0] - parts[-1][-1]) <= self.params.cluster_gap:
             parts = [np.vstack([parts[-1], parts[0]])] + parts[1:-1]   # the scan wraps around
         return parts
 
@@ -204,7 +204,7 @@ class TEBPlanner(LocalPlanner):
             return [np.array([a, b])], []
         u = (b - a) / L
         nrm = np.array([-u[1], u[0]])
-        off = self.profile.radius + self.params["keypoint_offset"]
+        off = self.profile.radius + self.params.keypoint_offset
         relevant = []
         for c in clusters:
             al, lat = (c - a) @ u, (c - a) @ nrm
@@ -215,7 +215,7 @@ class TEBPlanner(LocalPlanner):
                 continue
             relevant.append((float(np.min(np.hypot(c[:, 0] - a[0], c[:, 1] - a[1]))), c, al, lat))
         relevant.sort(key=lambda t: t[0])
-        relevant = relevant[: self.params["max_obstacles"]]
+        relevant = relevant[: self.params.max_obstacles]
         seeds = []
         for sides in itertools.product((1, -1), repeat=len(relevant)):
             via = []
@@ -243,8 +243,8 @@ class TEBPlanner(LocalPlanner):
         _, _, s, _ = closest_point_on_path(self.plan, pose[:2])
         g_end = np.asarray(self.goals[0] if self.goals else self.plan[-1], dtype=float)   # the next goal
         total = goal_arclength(self.plan, g_end) if self.goals else path_length(self.plan)
-        sg = s + self.params["max_lookahead"]
-        need = self.profile.radius + self.params["min_obstacle_dist"] + 0.05
+        sg = s + self.params.max_lookahead
+        need = self.profile.radius + self.params.min_obstacle_dist + 0.05
         while sg < total:
             q = point_at_arclength(self.plan, sg)
             if not len(obst) or np.min(np.hypot(obst[:, 0] - q[0], obst[:, 1] - q[1])) > need:
@@ -262,7 +262,7 @@ class TEBPlanner(LocalPlanner):
     def compute_velocity(self, pose, velocity, scan):
         p, prof = self.params, self.profile
         x, y, yaw = pose
-        reach = p["max_lookahead"] + 1.0
+        reach = p.max_lookahead + 1.0
         raw = scan_points_world(scan, pose, max_range=reach)
         obst = self._voxel(self._with_shadow(raw, np.array([x, y])), np.array([x, y]))
         goal = self._local_goal(pose, obst)
@@ -273,13 +273,13 @@ class TEBPlanner(LocalPlanner):
         L = float(np.linalg.norm(b - a))
         u = (b - a) / L
         nrm = np.array([-u[1], u[0]])
-        if p["homotopy"]:
+        if p.homotopy:
             seeds, relevant = self._seeds(a, b, self._clusters(raw))
         else:
             seeds, relevant = [np.array([a, b])], []
         # warm starts: the band of every class kept from the last cycle (teb keeps one per class), else
         # only the chosen one
-        warm = list(self.bands.values()) if p["persistent_classes"] else \
+        warm = list(self.bands.values()) if p.persistent_classes else \
             ([self.prev_band] if self.prev_band is not None else [])
         for prev_poses in reversed(warm):
             prev = prev_poses[:, :2]
@@ -290,22 +290,22 @@ class TEBPlanner(LocalPlanner):
         for sd in seeds:
             sig = self._signature(resample_polyline(sd, 0.1), a, u, nrm, relevant)
             by_class.setdefault(sig, sd)
-        cands = list(by_class.items())[: p["max_classes"]]
+        cands = list(by_class.items())[: p.max_classes]
         self.classes = len(cands)
         best = None
         kept_bands = {}
         for sig, sd in cands:
             band = self._init_band(sd, yaw, goal[2])
             poses, dT, cost = self._optimise(band, start, goal, velocity[0], velocity[1], obst)
-            if p["persistent_classes"]:
+            if p.persistent_classes:
                 sig = self._signature(resample_polyline(poses[:, :2], 0.1), a, u, nrm, relevant)
             if not self._feasible(poses, raw):
                 cost = math.inf
             elif sig not in kept_bands or cost < kept_bands[sig][0]:
                 kept_bands[sig] = (cost, poses)
             if sig == self.prev_sig:
-                cost *= p["selection_hysteresis"]
-                if self.kept < p["switching_blocking"] and math.isfinite(cost):
+                cost *= p.selection_hysteresis
+                if self.kept < p.switching_blocking and math.isfinite(cost):
                     cost = -math.inf                        # teb switching_blocking_period
             if best is None or cost < best[0]:
                 best = (cost, sig, poses, dT)
@@ -324,7 +324,7 @@ class TEBPlanner(LocalPlanner):
     def _init_band(self, seed_xy, yaw0, yaw_goal):
         p = self.params
         length = path_length(seed_xy)
-        n = int(np.clip(round(length / (self.profile.max_v * p["dt_ref"])), p["min_samples"], p["max_samples"]))
+        n = int(np.clip(round(length / (self.profile.max_v * p.dt_ref)), p.min_samples, p.max_samples))
         xy = resample_polyline(seed_xy, max(length / n, 1e-3))
         if len(xy) != n + 1:     # resample_polyline rounds up: force exactly n segments
             s = np.linspace(0, length, n + 1)
@@ -337,7 +337,7 @@ class TEBPlanner(LocalPlanner):
         """teb's feasibility check: the first poses (interpolated) must not touch a scanned point."""
         if not len(raw):
             return True
-        k = min(self.params["feasibility_poses"], len(poses) - 1)
+        k = min(self.params.feasibility_poses, len(poses) - 1)
         seg = poses[: k + 1, :2]
         q = resample_polyline(seg, 0.05)
         d = np.sqrt((q[:, None, 0] - raw[:, 0]) ** 2 + (q[:, None, 1] - raw[:, 1]) ** 2).min() - self.profile.radius
@@ -346,7 +346,7 @@ class TEBPlanner(LocalPlanner):
     def _with_shadow(self, pts, centre):
         """A lidar sees an obstacle's near face only: take the space just behind each return (along
         its beam) as occupied too, so a band cannot cut through a box's unseen interior."""
-        depth = self.params["shadow_depth"]
+        depth = self.params.shadow_depth
         if depth <= 0 or len(pts) == 0:
             return pts
         ray = pts - centre
@@ -362,4 +362,4 @@ class TEBPlanner(LocalPlanner):
         _, idx = np.unique(keys, axis=0, return_index=True)
         pts = pts[idx]
         order = np.argsort(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]))
-        return pts[order[: self.params["obstacle_points"]]]
+        return pts[order[: self.params.obstacle_points]]

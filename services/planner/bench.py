@@ -2,8 +2,9 @@
 processes over Zenoh at 10 Hz and 100 Hz.
 
 Decision time: each plugin's ``compute_velocity`` (wall and this thread's CPU time, which a busy
-machine inflates less), and the whole core step with the safety layer, on
-real PyBullet scans of scenario 1b, from poses before, beside and past the box. The learned plugins use
+machine inflates less), and the whole core step with the safety layer, on the states a drive through
+scenario 1b meets (seed 0, driven by TEB, which passes the box): PyBullet scans from before, beside
+and past the box, in the order they came. The learned plugins use
 ``models/<agent>_default.rlnav`` when present, otherwise weights drawn at random in the same network
 (inference costs the same; said in the output). Latency: a real router and ``rlnav planner --lockstep``
 as separate processes; this process publishes odom and scan at the rate and times each scan's put to
@@ -24,12 +25,13 @@ from rlnav.bus import Bus
 from rlnav.profile import PROFILES
 from rlnav.protocol import RobotKeys
 from rlnav.scenario import load_scenario
-from rlnav.control.core import PLUGINS, PlannerCore
+from rlnav.control.core import PlannerCore
+from rlnav.control.drive import WorldRobot, drive
+from rlnav.control.plugin import PLUGINS
 from rlnav.procs import Supervisor, rlnav_argv, start_router
 from rlnav.sim.world import World
 
 REPO = Path(__file__).resolve().parents[2]
-POSES = [(-3.9, 0.0, 0.0), (-1.5, 0.3, 0.2), (-1.0, 1.9, 0.0), (1.0, 1.5, -0.6), (2.5, 0.2, -0.1)]
 
 
 def _random_model(agent: str, path: Path) -> Path:
@@ -60,13 +62,23 @@ def pct(a, q) -> float:
     return float(np.percentile(np.asarray(a) * 1e6, q))
 
 
+class SensedRobot(WorldRobot):
+    """A World that keeps what the drive sensed: the states a planner meets, in order."""
+
+    def __init__(self, world: World):
+        super().__init__(world)
+        self.sensed: list = []
+
+    def sense(self):
+        state = super().sense()
+        self.sensed.append(state)
+        return state
+
+
 def decision_times(plugins, n: int, tmp: Path) -> list[dict]:
-    world = World(load_scenario("scn1b"), PROFILES["burger_sim"])
-    world.reset(0)
-    scans = []
-    for x, y, yaw in POSES:
-        world.x, world.y, world.yaw = x, y, yaw
-        scans.append(((x, y, yaw), world.scan()))
+    robot = SensedRobot(World(load_scenario("scn1b"), PROFILES["burger_sim"]))
+    drive(PlannerCore("teb", PROFILES["burger_sim"]), robot, seed=0)
+    world, states = robot.world, robot.sensed
     out = []
     for name in plugins:
         model, note = (model_for(name, tmp) if name in ("dqn", "qlearning") else (None, ""))
@@ -74,13 +86,13 @@ def decision_times(plugins, n: int, tmp: Path) -> list[dict]:
         core.set_plan(world.plan, world.goals)
         plug, core_t, cpu = [], [], []
         for i in range(n + 10):
-            pose, scan = scans[i % len(scans)]
+            pose, vel, scan = states[i % len(states)]
             c0 = time.thread_time()
             t0 = time.perf_counter()
-            core.plugin.compute_velocity(pose, (0.5, 0.0), scan)
+            core.plugin.compute_velocity(pose, vel, scan)
             t1 = time.perf_counter()
             c1 = time.thread_time()
-            core.compute(scan.stamp, pose, (0.5, 0.0), scan)
+            core.compute(scan.stamp, pose, vel, scan)
             t2 = time.perf_counter()
             if i >= 10:
                 plug.append(t1 - t0)
@@ -161,7 +173,8 @@ def run(args) -> int:
         tmp = Path(d)
         rows = decision_times([x for x in args.plugins.split(",") if x], args.n, tmp)
         load = os.getloadavg()[0]
-        print(f"decision time in process (scn1b scans, 360 beams; load average {load:.1f} on {os.cpu_count()} CPUs):")
+        print(f"decision time in process (the states of a drive through scn1b, 360 beams; load average {load:.1f} "
+              f"on {os.cpu_count()} CPUs):")
         print(f"  {'plugin':<10} {'p50 us':>9} {'p99 us':>9}   {'cpu p50':>9} {'cpu p99':>9}   "
               f"{'core p50':>9} {'core p99':>9}")
         for r in rows:

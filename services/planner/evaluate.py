@@ -2,10 +2,11 @@
 
 It starts a private Zenoh router on a free loopback port (unless ``--connect``), then ``rlnav planner
 --lockstep`` and ``rlnav sim --lockstep --runs N --seed S``, and collects each run's ``record`` from the
-sim's episode ``outcome`` events: the sim is the referee. It writes the evaluation JSON of DESIGN.md
-atomically, prints a table in the form of the paper's Table 3 (successes out of N, time and area
-mean +- std over the reached runs, plus path length, minimum clearance and collisions) and publishes
-the JSON (as a msgpack map with an ``eval_id``) on ``rlnav/eval/results``.
+sim's episode ``outcome`` events: the sim is the referee. It writes the evaluation JSON (each run's
+record as the outcome event carries it, docs/protocol.md, and a summary) atomically, prints a table in
+the form of the paper's Table 3 (successes out of N, time and area mean +- std over the reached runs,
+plus path length, minimum clearance and collisions) and publishes the JSON (as a msgpack map with an
+``eval_id``) on ``rlnav/eval/results``.
 
 ``rlnav eval --paper`` runs the paper's six rows (1a, 1b, 1c, 2, 3, 4; Table 2) for all four planners
 and writes a Markdown table and one trajectory picture per row and planner (figs. 6-10 of the paper).
@@ -26,7 +27,7 @@ from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
 from rlnav.protocol import EVAL_RESULTS, OUTCOMES, RobotKeys
 from rlnav.runtime import atomic_write
 from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario, scenario_label
-from rlnav.control.core import PLUGINS
+from rlnav.control.plugin import PLUGINS
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER_ROWS = ["scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4"]

@@ -35,7 +35,8 @@ from rlnav.bus import Bus, add_bus_args
 from rlnav.profile import PROFILES, get_profile
 from rlnav.protocol import RobotKeys, TrainerKeys
 from rlnav.runtime import stop_on_signals
-from rlnav.control.core import PLUGINS, PlannerCore
+from rlnav.control.core import PlannerCore
+from rlnav.control.plugin import PLUGINS
 from rlnav.control.goals import GoalHandler, RunStart
 from rlnav import global_planner
 
