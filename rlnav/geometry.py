@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import shapely
 
 
 def wrap_angle(a):
@@ -76,60 +77,18 @@ def circle_box_distance(cx, cy, r, bx, by, sx, sy, yaw=0.0) -> float:
 # ---------------------------------------------------------------- area between two paths
 
 
-def _seg_intersections(P: np.ndarray, Q: np.ndarray):
-    """All proper crossings between polyline P and polyline Q: (i, tp, j, tq, point)."""
-    out = []
-    for i in range(len(P) - 1):
-        p, r = P[i], P[i + 1] - P[i]
-        qa, qb = Q[:-1], Q[1:]
-        s = qb - qa
-        denom = r[0] * s[:, 1] - r[1] * s[:, 0]
-        ok = np.abs(denom) > 1e-12
-        qp = qa - p
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / denom
-            u = (qp[:, 0] * r[1] - qp[:, 1] * r[0]) / denom
-        hit = ok & (t >= 0) & (t < 1) & (u >= 0) & (u < 1)
-        for j in np.nonzero(hit)[0]:
-            out.append((i, float(t[j]), int(j), float(u[j]), p + r * t[j]))
-    return out
-
-
-def _shoelace(poly: np.ndarray) -> float:
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
 def area_between_paths(planned, executed) -> float:
-    """Sum of the absolute areas of the regions enclosed between two polylines (paper's Table 3).
+    """The area between the planned and the executed path (the paper's Table 3): the union of the
+    regions the two curves enclose, the executed path's ends joined to their closest points on the plan.
 
-    The executed path is projected onto the planned one; between two consecutive crossings of the
-    polylines (and the start and end, closed by straight segments to the planned path) each region is
-    a simple polygon whose absolute shoelace area is counted positive."""
+    Both curves are noded at every crossing, their own included, and polygonized; each face counts
+    once, so a loop that crosses itself or the plan (a detour behind a box) is neither counted twice
+    nor cancelled, as a signed sum of pieces would be."""
     P = np.asarray(planned, dtype=float).reshape(-1, 2)
     E = np.asarray(executed, dtype=float).reshape(-1, 2)
     if len(P) < 2 or len(E) < 2:
         return 0.0
-    # Cut points along E: its ends and every crossing with P, each with its arc position on P.
-    _, _, s0, _ = closest_point_on_path(P, E[0])
-    _, _, s1, _ = closest_point_on_path(P, E[-1])
-    Pl = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
-    cuts = [(0, 0.0, s0, E[0])]
-    for (j, tq, i, tp, pt) in _seg_intersections(E, P):
-        cuts.append((j, tq, Pl[i] + tp * (Pl[i + 1] - Pl[i]), pt))
-    cuts.append((len(E) - 2, 1.0, s1, E[-1]))
-    cuts.sort(key=lambda c: c[0] + c[1])
-    total = 0.0
-    for (ja, ta, sa, pa), (jb, tb, sb, pb) in zip(cuts[:-1], cuts[1:]):
-        # executed piece from cut a to cut b
-        piece = [pa] + [E[k] for k in range(ja + 1, jb + 1)] + [pb]
-        # planned piece from arc sb back to arc sa
-        lo, hi = sorted((sa, sb))
-        inner = [P[k] for k in range(len(P)) if lo < Pl[k] < hi]
-        back = [point_at_arclength(P, lo)] + inner + [point_at_arclength(P, hi)]
-        if sb > sa:
-            back = back[::-1]
-        poly = np.array(piece + back)
-        if len(poly) >= 3:
-            total += _shoelace(poly)
-    return total
+    joins = [np.array([e, closest_point_on_path(P, e)[3]]) for e in (E[0], E[-1])]
+    curves = [shapely.LineString(c) for c in (P, E, *joins) if np.ptp(c, axis=0).any()]
+    faces = shapely.get_parts(shapely.polygonize(shapely.get_parts(shapely.union_all(curves))))
+    return float(shapely.union_all(faces).area) if len(faces) else 0.0

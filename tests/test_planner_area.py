@@ -25,10 +25,25 @@ def densify(points, step=0.05):
     ([(0, 0), (1, 1), (3, -1), (4, 0), (10, 0)], 2.0),                    # crosses the path: 1 + 1, not 0
     ([(0, 0), (3, 0), (3, -2), (6, -2), (6, 0), (10, 0)], 6.0),           # a detour on the right side
     ([(0, 0), (10, 0)], 0.0),                                             # on the path
+    ([(0, 1), (10, 1)], 10.0),                                            # ends off the path: joined to it
+    # a loop behind a box that crosses itself: [1,3]x[1,3] + [2,3]x[0,1] + [3,4]x[1,2], each face once
+    ([(0, 0), (2, 0), (2, 2), (4, 2), (4, 1), (1, 1), (1, 3), (3, 3), (3, 0), (10, 0)], 6.0),
+    # a full circle of radius 1 (a 399-gon) driven from a point of the path, then on: the disc once
+    ([(0, 0), (4, 0)] + [(4 + np.sin(a), 1 - np.cos(a)) for a in np.linspace(0, 2 * np.pi, 400)[1:]]
+     + [(10, 0)], 0.5 * 399 * np.sin(2 * np.pi / 399)),
 ])
 def test_area_of_detours_of_known_shape(executed, area):
     ex = densify(executed)
     assert area_between_paths(PLAN, ex) == pytest.approx(area, abs=1e-6)
+
+
+def test_a_loop_crossing_the_plan_twice_counts_every_face_once():
+    """A figure-eight across the path: two lobes of 1 m^2 on either side, plus the executed path's
+    own crossing; the union is 2 m^2 whichever way round the lobes are driven."""
+    lobes = [(0, 0), (1, 0), (1, 1), (2, 1), (2, -1), (3, -1), (3, 0), (10, 0)]
+    back = [(0, 0), (3, 0), (3, -1), (2, -1), (2, 1), (1, 1), (1, 0), (10, 0)]
+    assert area_between_paths(PLAN, densify(lobes)) == pytest.approx(2.0, abs=1e-6)
+    assert area_between_paths(PLAN, densify(back)) == pytest.approx(2.0, abs=1e-6)
 
 
 def test_detour_around_a_box_like_scenario_1b():
