@@ -1,4 +1,4 @@
-"""Faults on the real processes of ``rlnav up`` and on the disks they write (issue 7), marker ``slow``.
+"""Faults on the real processes of ``rlnav up`` and on the disks they write, marker ``slow``.
 
 ``kill -9`` of each service in turn, a router restart, a full and a read-only disk under the database.
 The test drives robot0 in lockstep with a scripted client (tests/test_reliability_fuzz.py's driver)
@@ -353,7 +353,7 @@ def stop_after_loss(arr: Arrivals, keys: RobotKeys, t_kill: float, data_keys: tu
 
 
 def test_planner_stops_the_robot_within_half_a_second_of_losing_the_sim_and_resumes(up_factory):
-    """The planner's zero comes at most 0.5 s after the last scan or odom it got (issue 7), measured
+    """The planner's zero comes at most 0.5 s after the last scan or odom it got, measured
     here from the arrivals of the sim's last datum and of the planner's first zero at this client."""
     pytest.importorskip("services.planner.service")
     up = up_factory("--no-train", "--planner", "dwa", "--scenarios", "scn1b")

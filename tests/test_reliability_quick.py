@@ -1,4 +1,4 @@
-"""Issue 7's bounds without root or ROS, in seconds: the trainer's episode log on a file that cannot
+"""The reliability bounds without root or ROS, in seconds: the trainer's episode log on a file that cannot
 grow (default suite), and the planner's stale stop on a real planner process fed over a real router,
 ten times over (``slow``, like the fault tests: on a loaded shared machine a thread is now and then
 late by tens of milliseconds, which this measures). The process-level faults behind them are in

@@ -1,4 +1,4 @@
-"""Scale-out over network namespaces made by the test (issue 7), marker ``slow``; needs root (ip netns).
+"""Scale-out over network namespaces made by the test, marker ``slow``; needs root (ip netns).
 
 Three "hosts", each a network namespace with its own loopback: host A runs a router and the trainer;
 hosts B and C each run a router of their own, linked to A's over a veth pair (10.77.1.0/24 and
