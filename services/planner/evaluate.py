@@ -10,11 +10,17 @@ plus path length, minimum clearance and collisions) and publishes the JSON (as a
 
 ``rlnav eval --paper`` runs the paper's six rows (1a, 1b, 1c, 2, 3, 4; Table 2) for all four planners
 and writes a Markdown table and one trajectory picture per row and planner (figs. 6-10 of the paper).
+
+``rlnav eval --suite NAME [--split val]`` runs the suite's planners on its generated worlds
+(services/planner/suite.py): one sim process drives up to SIM_WORLDS worlds in turn, and the table adds
+the 95% interval of success, BARN's metric and a per-world paired comparison of the planners.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
 import signal
 import sys
 import time
@@ -22,14 +28,19 @@ from pathlib import Path
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, add_bus_args
-from rlnav.metrics import mean_std
+from rlnav.metrics import barn_score, mean_std
 from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
 from rlnav.protocol import EVAL_RESULTS, OUTCOMES, RobotKeys
 from rlnav.runtime import atomic_write
 from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario, scenario_label
 from rlnav.control.plugin import PLUGINS
+from rlnav.worlds.make import SPLITS
+from services.planner.suite import (SuiteError, default_cache, load_suite, markdown, paired, provenance, row,
+                                    shortest_way, suite_worlds, worst_runs)
 
 REPO = Path(__file__).resolve().parents[2]
+SIM_WORLDS = 12        # suite worlds one sim process holds at most (each PyBullet world keeps its memory)
+LEARNED = ("dqn", "qlearning")
 PAPER_ROWS = ["scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4"]
 PAPER_PLANNERS = ["dqn", "qlearning", "dwa", "teb"]
 # The paper's Table 3 (DQN; TEB and DWA failed where the box blocks the path, Sect. 5).
@@ -79,13 +90,30 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
              profile: str = "burger_sim", log_dir: Path | None = None, quiet: bool = False,
              router: str | None = None) -> dict:
     """Run the evaluation; returns the evaluation JSON as a dict."""
-    sc = load_scenario(scenario)
+    return evaluate_worlds([scenario], planner, model, runs, seed, connect, robot, replan, profile, log_dir, quiet,
+                           router)[0]
+
+
+def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None, runs: int | None = None,
+                    seed: int = 0, connect: list[str] | None = None, robot: str = "robot0", replan: bool = False,
+                    profile: str = "burger_sim", log_dir: Path | None = None, quiet: bool = False,
+                    router: str | None = None, on_run=None) -> list[dict]:
+    """``runs`` runs of each scenario with one sim process driving them in turn (``rlnav sim --scenario
+    a,b,...``: run i on scenario i mod len(scenarios), seed seed + i) and one planner process, so a suite
+    starts two processes, not two per world. Returns one evaluation JSON per scenario, in their order;
+    ``on_run(scenario_name, record)`` is called as each run ends."""
+    scs = [load_scenario(s) for s in scenarios]
+    names = [sc.name for sc in scs]
+    if len(set(names)) < len(names):
+        raise EvalError(f"two scenarios share a name in {names}: their runs could not be told apart")
     if planner not in PLUGINS:
         raise EvalError(f"unknown planner {planner!r}; known: {', '.join(PLUGINS)}")
-    n = int(runs if runs is not None else sc.runs)
+    if runs is None and len({sc.runs for sc in scs}) > 1:
+        raise EvalError("the scenarios ask for different numbers of runs: give --runs")
+    n = int(runs if runs is not None else scs[0].runs)
     if n < 1:
         raise EvalError("--runs must be at least 1")
-    scen_arg = str(sc.path or scenario)
+    scen_arg = ",".join(str(sc.path or s) for sc, s in zip(scs, scenarios))
     kids = Supervisor(str(log_dir) if log_dir else None, quiet=True)
     try:
         if connect or router:
@@ -101,15 +129,16 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
             if replan:
                 pargs.append("--replan")
             kids.start("planner", rlnav_argv(*pargs), restart=False)
-            kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n),
+            kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n * len(scs)),
                                          "--seed", str(seed), "--profile", profile, *common), restart=False)
-            steps = sc.time_limit / 0.1
+            steps = max(sc.time_limit for sc in scs) / 0.1
             budget = 30.0 + steps * 0.3          # wall seconds per run at worst (TEB on a busy machine)
-            records: list[dict] = []
+            records: dict[str, list[dict]] = {name: [] for name in names}
+            done = 0
             deadline = time.monotonic() + budget
-            while len(records) < n:
+            while done < n * len(scs):
                 if time.monotonic() > deadline:
-                    raise EvalError(f"run {len(records)} of {sc.name} with {planner} took over {budget:.0f} s of wall time")
+                    raise EvalError(f"run {done} of {scen_arg} with {planner} took over {budget:.0f} s of wall time")
                 _check(kids)
                 item = episodes.get(timeout=0.5)
                 if item is None:
@@ -119,22 +148,29 @@ def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | 
                 except msg.DecodeError as err:
                     bus.count_drop(item[0], err)
                     continue
-                if e.event != "outcome" or "record" not in e.extra:
+                if e.event != "outcome" or "record" not in e.extra or e.scenario not in records:
                     continue
                 rec = dict(e.extra["record"])
                 rec["run"] = e.run
-                records.append(rec)
+                records[e.scenario].append(rec)
+                done += 1
                 deadline = time.monotonic() + budget
+                if on_run:
+                    on_run(e.scenario, rec)
                 if not quiet:
                     t = f"{rec['time_s']:.1f} s" if rec.get("time_s") is not None else "-"
-                    print(f"  {sc.name} {planner} run {e.run} seed {rec['seed']}: {rec['outcome']:<13} {t:>8}  "
+                    print(f"  {e.scenario} {planner} run {e.run} seed {rec['seed']}: {rec['outcome']:<13} {t:>8}  "
                           f"area {rec['path_area_m2']:.2f} m2  clearance {rec['min_clearance_m']:.3f} m", flush=True)
-            result = {"scenario": sc.name, "scenario_file": scenario_label(scen_arg), "planner": planner,
-                      "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in ("dqn", "qlearning") else None),
-                      "seed": seed, "replan": replan, "profile": profile,
-                      "runs": sorted(records, key=lambda r: r["run"]), "summary": summarise(records)}
-            bus.put(EVAL_RESULTS, eval_payload(result), reliable=True)
-            return result
+            results = []
+            for sc in scs:
+                recs = records[sc.name]
+                result = {"scenario": sc.name, "scenario_file": scenario_label(sc.path), "planner": planner,
+                          "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in ("dqn", "qlearning") else None),
+                          "seed": seed, "replan": replan, "profile": profile,
+                          "runs": sorted(recs, key=lambda r: r["run"]), "summary": summarise(recs)}
+                bus.put(EVAL_RESULTS, eval_payload(result), reliable=True)
+                results.append(result)
+            return results
     finally:
         kids.stop_all()
 
@@ -187,8 +223,9 @@ def markdown_table(results: list[dict]) -> str:
     return "\n".join(out)
 
 
-def plot_result(result: dict, path: Path) -> None:
-    """Global path, executed paths and the boxes over time (the paper's figs. 6-10)."""
+def plot_result(result: dict, path: Path, walls=()) -> None:
+    """Global path, executed paths and the boxes over time (the paper's figs. 6-10) over the scenario's
+    ``walls`` (rlnav.scenario.Wall), drawn filled."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -198,6 +235,10 @@ def plot_result(result: dict, path: Path) -> None:
     runs = result["runs"]
     tmax = max((r["trajectory"][-1][0] for r in runs if r["trajectory"]), default=1.0) or 1.0
     cmap = plt.get_cmap("Reds")
+    for w in walls:
+        sx, sy = w.size[:2]
+        ax.add_patch(Rectangle((w.position[0] - sx / 2, w.position[1] - sy / 2), sx, sy, angle=math.degrees(w.yaw),
+                               rotation_point="center", fc="0.35", ec="none"))
     if runs:
         per = max(4, 25 // len(runs))           # box outlines per run: each run draws its own boxes
         for r in runs:
@@ -251,9 +292,17 @@ def add_arguments(p) -> None:
     p.add_argument("--profile", default="burger_sim", help="robot profile")
     p.add_argument("--replan", action="store_true", help="turn the planner's global replanning on")
     p.add_argument("--paper", action="store_true", help="all six rows of the paper for all four planners")
-    p.add_argument("--planners", default=",".join(PAPER_PLANNERS), help="with --paper: which planners")
+    p.add_argument("--suite", default=None, metavar="NAME",
+                   help="every planner on a suite of generated worlds (scenarios/suites/NAME.yaml)")
+    p.add_argument("--split", default="test", help="with --suite: the worlds' split, test (default) or val")
+    p.add_argument("--worlds", type=int, default=None, help="with --suite: worlds per family (default: the suite's)")
+    p.add_argument("--cache", default=None, help="with --suite: folder for the generated worlds (~/.cache/rlnav/worlds)")
+    p.add_argument("--planners", default=None,
+                   help=f"with --paper or --suite: which planners (default: {','.join(PAPER_PLANNERS)}; the suite's)")
     p.add_argument("--rows", default=",".join(PAPER_ROWS), help="with --paper: which scenarios")
-    p.add_argument("--out", default="docs/results", help="with --paper: folder for the table, JSON and pictures")
+    p.add_argument("--out", default=None,
+                   help="with --paper or --suite: folder for the table, JSON and pictures "
+                        "(default: docs/results; out/suites/NAME-SPLIT)")
     p.add_argument("--logs", default=None, help="folder for the child processes' logs")
 
 
@@ -268,8 +317,10 @@ def run(args) -> int:
         logs.mkdir(parents=True, exist_ok=True)
     if args.paper:
         return run_paper(args, logs)
+    if args.suite:
+        return run_suite(args, logs)
     if not args.scenario or not args.planner:
-        print("rlnav eval: --scenario and --planner are needed (or --paper)", file=sys.stderr)
+        print("rlnav eval: --scenario and --planner are needed (or --paper, or --suite NAME)", file=sys.stderr)
         return 2
     try:
         result = evaluate(args.scenario, args.planner, args.model, args.runs, args.seed, args.connect,
@@ -284,9 +335,9 @@ def run(args) -> int:
 
 
 def run_paper(args, logs) -> int:
-    out = Path(args.out)
+    out = Path(args.out or "docs/results")
     rows = [r for r in args.rows.split(",") if r]
-    planners = [p for p in args.planners.split(",") if p]
+    planners = [p for p in (args.planners or ",".join(PAPER_PLANNERS)).split(",") if p]
     bad = [r for r in rows if r not in PAPER_SCENARIOS] + [p for p in planners if p not in PLUGINS]
     if bad:
         print(f"rlnav eval --paper: unknown row(s) or planner(s) {bad}", file=sys.stderr)
@@ -311,7 +362,7 @@ def run_paper(args, logs) -> int:
                     continue
                 results.append(r)
                 atomic_write(out / "json" / f"{row}_{planner}.json", json.dumps(r))
-                plot_result(r, out / f"{row}_{planner}.png")
+                plot_result(r, out / f"{row}_{planner}.png", load_scenario(row).walls)
                 print(f"{row} {planner}: {r['summary']['successes']}/{r['summary']['runs']} "
                       f"({time.time() - t0:.0f} s wall)", flush=True)
     finally:
@@ -332,4 +383,97 @@ def run_paper(args, logs) -> int:
         md += f"\nNot run (no model): {', '.join(missing)}\n"
     atomic_write(out / "results.md", md)
     print(format_table(results))
+    return 0
+
+
+def run_suite(args, logs: Path | None) -> int:
+    from tqdm import tqdm   # here: only the suite shows a bar
+
+    try:
+        if args.split not in SPLITS:
+            raise SuiteError(f"unknown split {args.split!r}; known: {', '.join(SPLITS)}")
+        suite = load_suite(args.suite)
+        planners = tuple(p for p in args.planners.split(",") if p) if args.planners else suite.planners
+        bad = [p for p in planners if p not in PLUGINS]
+        if bad:
+            raise SuiteError(f"unknown planner(s) {bad}; known: {', '.join(PLUGINS)}")
+        runs = suite.runs if args.runs is None else args.runs
+        if runs < 1:
+            raise SuiteError(f"--runs {runs}: expected 1 or more")
+        models = {}
+        for p in planners:
+            if p in LEARNED:
+                models[p] = Path(args.model) if args.model and p == "dqn" else REPO / "models" / f"{p}_default.rlnav"
+                if not models[p].is_file():
+                    raise SuiteError(f"no model for {p}: {models[p]}")
+        worlds = suite_worlds(suite, args.split, Path(args.cache) if args.cache else default_cache(), args.worlds)
+    except (SuiteError, ScenarioError) as e:
+        print(f"rlnav eval --suite: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else REPO / "out" / "suites" / f"{suite.name}-{args.split}"
+    family_of = {path.stem: fam for fam, path in worlds}
+    shortest = {path.stem: shortest_way(path) for _, path in worlds}
+    walls = {path.stem: load_scenario(path).walls for _, path in worlds}
+    config = {"suite": suite.name, "split": args.split, "families": list(suite.families), "runs": runs,
+              "seed": args.seed, "profile": args.profile, "replan": args.replan, "planners": list(planners)}
+    # the worlds in sims of at most SIM_WORLDS each, the same for every planner: the same run seeds per world
+    chunks = [worlds[i:i + SIM_WORLDS] for i in range(0, len(worlds), SIM_WORLDS)]
+    results: dict[str, list[dict]] = {p: [] for p in planners}
+    provs = {p: provenance(models.get(p), **config) for p in planners}
+    t0 = time.monotonic()
+    kids = Supervisor(str(logs) if logs else None, quiet=True)
+    bar = tqdm(total=len(planners) * len(worlds) * runs, unit="run", desc=f"{suite.name} ({args.split})")
+    try:
+        ep = start_router(kids)
+        for planner in planners:
+            for i, chunk in enumerate(chunks):
+                def on_run(name, rec, planner=planner):
+                    bar.set_postfix_str(f"{planner} {name} {rec['outcome']}", refresh=False)
+                    bar.update()
+                try:
+                    got = evaluate_worlds([str(p) for _, p in chunk], planner, models.get(planner), runs,
+                                          args.seed, router=ep, robot=f"suite_{planner}_{i}", replan=args.replan,
+                                          profile=args.profile, log_dir=logs, quiet=True, on_run=on_run)
+                except (EvalError, ScenarioError) as e:
+                    bar.close()
+                    print(f"rlnav eval --suite: {planner} on {chunk[0][1].stem}...: {e}", file=sys.stderr)
+                    return 1
+                for res in got:
+                    name = res["scenario"]
+                    for r in res["runs"]:
+                        r["barn_score"] = barn_score(r["outcome"] == "reached", r["time_s"], shortest[name])
+                    res.update(family=family_of[name], shortest_way_m=shortest[name], provenance=provs[planner])
+                    atomic_write(out / "json" / f"{name}_{planner}.json", json.dumps(res))
+                    results[planner].append(res)
+    finally:
+        bar.close()
+        kids.stop_all()
+    wall = time.monotonic() - t0
+    families = [f for f in suite.families if any(fam == f for fam, _ in worlds)]
+    rows = []
+    for planner in planners:
+        rows.append(row(planner, "all", results[planner]))
+        rows += [row(planner, f, [r for r in results[planner] if r["family"] == f]) for f in families]
+    by_world: dict[str, dict[str, dict]] = {}
+    for planner in planners:
+        for res in results[planner]:
+            by_world.setdefault(res["scenario"], {})[planner] = res
+    pairs = [paired(a, b, by_world) for a, b in itertools.combinations(planners, 2)]
+    for planner in planners:
+        for res, r in worst_runs(results[planner]):
+            plot_result({**res, "runs": [r], "summary": {**res["summary"], "runs": 1,
+                                                         "successes": int(r["outcome"] == "reached")}},
+                        out / "worst" / f"{planner}_{res['scenario']}_run{r['run']}.png", walls[res["scenario"]])
+    cmd = (f"rlnav eval --suite {suite.name} --split {args.split}" + (f" --worlds {args.worlds}" if args.worlds else "")
+           + (f" --runs {args.runs}" if args.runs else "") + f" --seed {args.seed} --profile {args.profile}"
+           + (" --replan" if args.replan else ""))
+    table = markdown(rows, pairs)
+    md = (f"Command: `{cmd}` ({args.split} split, {len(worlds)} worlds: the first {args.worlds or suite.worlds} "
+          f"seeds of each family's {args.split} range, {runs} runs each; {wall:.0f} s of wall time)\n\n{table}\n")
+    atomic_write(out / "results.md", md)
+    atomic_write(out / "suite.json", json.dumps({"command": cmd, "wall_s": wall, "worlds": [p.stem for _, p in worlds],
+                                                 "rows": rows, "paired": pairs,
+                                                 "provenance": provs}, indent=1))
+    print(md)
+    print(f"rlnav eval --suite: wrote {out}")
     return 0
