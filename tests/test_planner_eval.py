@@ -7,10 +7,12 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from rlnav import messages as m
 from rlnav.bus import Bus
 from rlnav.protocol import RobotKeys
+from services.planner.evaluate import EvalError, evaluate_worlds
 from tests.conftest import REPO
 
 SHORT = """\
@@ -257,3 +259,14 @@ def test_rlnav_eval_through_a_given_router_publishes_its_results(router, tmp_pat
     assert res["eval_id"] and res["planner"] == "teb" and res["scenario"] == "short_test"
     assert res["runs"][0]["outcome"] == "reached" and res["summary"]["successes"] == 1
     assert json.loads((tmp_path / "o.json").read_text())["runs"][0]["seed"] == res["runs"][0]["seed"]
+
+
+def test_evaluate_worlds_refuses_two_worlds_of_one_name(tmp_path):
+    """Runs are told apart by their world's name: two files of one name are refused before anything starts."""
+    (tmp_path / "a.yaml").write_text(SHORT)
+    (tmp_path / "b.yaml").write_text(SHORT.replace("runs: 2", "runs: 1"))
+    with pytest.raises(EvalError, match="share a name"):
+        evaluate_worlds([str(tmp_path / "a.yaml"), str(tmp_path / "b.yaml")], "dwa")
+    (tmp_path / "c.yaml").write_text(SHORT.replace("short_test", "other").replace("runs: 2", "runs: 1"))
+    with pytest.raises(EvalError, match="different numbers of runs"):
+        evaluate_worlds([str(tmp_path / "a.yaml"), str(tmp_path / "c.yaml")], "dwa")
