@@ -14,7 +14,6 @@ import sys
 import pytest
 
 from tests.conftest import REPO
-from tests.test_planner_eval import SHORT
 
 
 @contextlib.contextmanager
@@ -37,14 +36,11 @@ def evaluate(*args) -> None:
 def test_teb_evaluation_is_the_same_beside_a_cpu_load(tmp_path):
     """TEB, the slowest plugin (tens of milliseconds a decision, several times that when the cores are
     busy), over a run boundary; and DQN's first runs of scn1b as published."""
-    short = tmp_path / "short.yaml"
-    short.write_text(SHORT)
-    teb = ("--scenario", str(short), "--planner", "teb", "--runs", "2", "--json")
-    dqn = ("--scenario", "scn1b", "--planner", "dqn", "--runs", "2", "--json", str(tmp_path / "dqn_busy.json"))
-    evaluate(*teb, str(tmp_path / "teb.json"))
+    scn1b = ("--scenario", "scn1b", "--runs", "2", "--planner")
+    evaluate(*scn1b, "teb", "--json", str(tmp_path / "teb.json"))
     with cpu_load():
-        evaluate(*teb, str(tmp_path / "teb_busy.json"))
-        evaluate(*dqn)
+        evaluate(*scn1b, "teb", "--json", str(tmp_path / "teb_busy.json"))
+        evaluate(*scn1b, "dqn", "--json", str(tmp_path / "dqn_busy.json"))
     read = lambda name: json.loads((tmp_path / name).read_text())        # noqa: E731
     assert read("teb_busy.json") == read("teb.json")
     published = json.loads((REPO / "docs/results/json/scn1b_dqn.json").read_text())["runs"][:2]

@@ -111,6 +111,7 @@ def _lockstep_client(bus: Bus, steps: int) -> float:
     end = time.monotonic() + 30
     first = []
     while not first and time.monotonic() < end:
+        time.sleep(0.1)                                   # the sim is starting
         first = bus.get_latest(keys.scan)
     if not first:
         raise RuntimeError("no scan from the sim")
