@@ -8,7 +8,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import rlnav.sim.env  # noqa: F401  (registers rlnav/Navigation-v0)
-from rlnav.sim.env import ENV_ID, EnvConfig, NavCore, box_ranges
+from rlnav.sim.env import ENV_ID, EnvConfig, NavCore
+from rlnav.sim.world import box_ranges
 
 
 def test_registered_env_passes_gymnasium_check_env():

@@ -19,12 +19,11 @@ Keywords of the env (and fields of :class:`EnvConfig`): ``scenario`` (a file or 
 ``lidar`` (dict of :class:`LidarConfig`), ``perturbation`` (dict of :class:`Perturbation`), ``dt``,
 ``lidar_model`` ("analytic" | "pybullet").
 
-The lidar: the world's own ``ranges()`` casts 360 rays with PyBullet (about 0.6 ms a scan, the
-largest cost of a training step). Every body in these worlds is a box standing on the floor, so the
-same scan is also computed exactly in closed form (ray/box slab intersection, 2-D at the lidar's
-height) in about 30 us: ``lidar_model="analytic"``, the default, agrees with PyBullet's to float
-precision except on a ray that grazes a box's corner within a millimetre (tests/test_agent_env.py
-checks it), and applies the same noise and dropout. Dynamics,
+The lidar: the world's own ``ranges()`` casts its rays with PyBullet (the largest cost of a training
+step). Every body in these worlds is a box standing on the floor, so the same scan is also computed
+in closed form (``rlnav.sim.world.box_ranges``: ray/box slab intersection, 2-D at the lidar's height),
+all boxes at once: ``lidar_model="analytic"``, the default, agrees with PyBullet's within a millimetre
+(tests/test_lidar.py checks it), and applies the same noise and dropout. Dynamics,
 contact and outcomes stay the world's.
 
 Odometry drift (``Perturbation.odom_drift``) shifts the pose the agent *encodes*, as on a real robot;
@@ -34,7 +33,6 @@ the world's ground truth decides the outcome.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -102,31 +100,6 @@ class EnvConfig:
 # ---------------------------------------------------------------- analytic lidar
 
 
-def box_ranges(ox: float, oy: float, cos_d: np.ndarray, sin_d: np.ndarray, boxes, rmin: float,
-               rmax: float) -> tuple[np.ndarray, np.ndarray]:
-    """Closest hit along each ray ``o + t d`` with t in [rmin, rmax] against oriented boxes
-    ``(cx, cy, sx, sy, yaw)`` (slab method). Returns (t, hit); a ray whose start lies inside a box hits it
-    at ``rmin``, as PyBullet's ray test does."""
-    best = np.full(cos_d.shape, np.inf)
-    for cx, cy, sx, sy, yaw in boxes:
-        c, s = math.cos(yaw), math.sin(yaw)
-        px, py = ox - cx, oy - cy
-        lx, ly = c * px + s * py, -s * px + c * py                      # origin in the box frame
-        dx, dy = c * cos_d + s * sin_d, -s * cos_d + c * sin_d          # directions in the box frame
-        hx, hy = sx / 2.0, sy / 2.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ix, iy = 1.0 / dx, 1.0 / dy
-            t1x, t2x = (-hx - lx) * ix, (hx - lx) * ix
-            t1y, t2y = (-hy - ly) * iy, (hy - ly) * iy
-        tmin = np.maximum(np.minimum(t1x, t2x), np.minimum(t1y, t2y))
-        tmax = np.minimum(np.maximum(t1x, t2x), np.maximum(t1y, t2y))
-        # a ray that starts inside the box (the body within range_min of it) hits at once, as in PyBullet
-        t = np.maximum(tmin, rmin)
-        ok = (t <= tmax) & (t <= rmax)
-        best = np.where(ok & (t < best), t, best)
-    return best, np.isfinite(best)
-
-
 class AnalyticLidar:
     """The world's lidar in closed form (see the module's docstring)."""
 
@@ -134,15 +107,7 @@ class AnalyticLidar:
         self.world = world
 
     def ranges(self) -> np.ndarray:
-        w, L = self.world, self.world.lidar
-        boxes = [(px, py, o.size[0], o.size[1], 0.0)
-                 for o, (px, py) in zip(w.setup.obstacles, w.obstacle_positions())]
-        boxes += [(wl.position[0], wl.position[1], wl.size[0], wl.size[1], wl.yaw) for wl in w.scenario.walls]
-        c, s = math.cos(w.yaw), math.sin(w.yaw)
-        cos_d = c * w._cos - s * w._sin
-        sin_d = s * w._cos + c * w._sin
-        r, hit = box_ranges(w.x, w.y, cos_d, sin_d, boxes, L.range_min, L.range_max)
-        return L.measure(r, hit, w.rng)
+        return self.world.analytic_ranges()
 
     def scan(self) -> Scan:
         w = self.world
@@ -161,7 +126,7 @@ class NavCore:
         if cfg.lidar_model not in ("analytic", "pybullet"):
             raise ValueError(f"lidar_model must be analytic or pybullet, got {cfg.lidar_model!r}")
         self.profile = get_profile(cfg.profile)
-        self._worlds: dict[int, tuple] = {}
+        self.world: World | None = None
         if scenario is not None:
             self.stage_name, self.stage = scenario.name, [scenario]
         else:
@@ -174,27 +139,28 @@ class NavCore:
         self.seed = 0
 
     def _use(self, i: int) -> None:
-        """Make the stage's scenario ``i`` (and its world, built on first use) the current one."""
-        if i not in self._worlds:
-            w = World(self.stage[i], self.profile, self.cfg.lidar, dt=self.cfg.dt, perturbation=self.cfg.perturbation)
-            self._worlds[i] = (w, AnalyticLidar(w) if self.cfg.lidar_model == "analytic" else None)
+        """Make the stage's scenario ``i`` the current one: one world loads each in turn, so a stage of
+        hundreds of scenarios holds one PyBullet client, not one per scenario."""
         self.scenario = self.stage[i]
-        self.world, self.lidar = self._worlds[i]
+        if self.world is None:
+            cfg = self.cfg
+            self.world = World(self.scenario, self.profile, cfg.lidar, dt=cfg.dt, perturbation=cfg.perturbation)
+            self.lidar = AnalyticLidar(self.world) if cfg.lidar_model == "analytic" else None
+        elif self.world.scenario is not self.scenario:
+            self.world.load(self.scenario)
 
     def set_stage(self, name: str) -> None:
         """Switch to the stage ``name`` (a scenario, or a comma list of them: the curriculum's next
         stage); nothing if it is the current one."""
         if name == self.stage_name:
             return
-        stage = load_stage(name)
-        self.close()
-        self.stage_name, self.stage = name, stage
+        self.stage_name, self.stage = name, load_stage(name)
         self._use(0)
 
     def close(self) -> None:
-        for w, _ in self._worlds.values():
-            w.close()
-        self._worlds = {}
+        if self.world is not None:
+            self.world.close()
+        self.world = None
 
     def _scan(self) -> Scan:
         return self.lidar.scan() if self.lidar is not None else self.world.scan()

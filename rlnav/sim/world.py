@@ -5,6 +5,13 @@ model integrated exactly over each control period, with the profile's accelerati
 for the motors; PyBullet holds every body and decides contact (``getClosestPoints`` of the robot's
 cylinder against each box and wall) and casts the lidar (``rayTestBatch``). The boxes move by their
 closed-form law (docs/scenarios.md), so the same seed gives the same run whatever the clock.
+
+Many bodies stay cheap: every body is a box standing on the floor, so a bounding circle per body tells
+which beams can hit anything (only those are cast) and which bodies can touch the robot (only those
+are asked); PyBullet's answer for each beam and body it is asked about is the same as without the cull.
+One PyBullet client serves any number of scenarios (``load``), and a new run of the same scenario
+moves the bodies it has instead of making new ones. ``box_ranges`` casts the same scan in closed form
+(the training environment's lidar), equal to ``rayTestBatch`` within a millimetre (tests/test_lidar.py).
 No I/O here: ``services/sim/service.py`` puts this world on the bus, ``env.py`` behind Gymnasium.
 """
 
@@ -25,6 +32,7 @@ from rlnav import global_planner
 
 REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = (Outcome.REACHED.value, Outcome.COLLISION.value,
                                               Outcome.OUT_OF_BOUNDS.value, Outcome.TIMEOUT.value)
+TOUCH_MARGIN = 0.05     # m: a body farther than this from the robot's disc cannot be in contact
 
 
 @dataclass
@@ -66,19 +74,65 @@ class StepInfo:
     clearance: float
 
 
+def box_ranges(ox: float, oy: float, cos_d: np.ndarray, sin_d: np.ndarray, boxes, rmin: float,
+               rmax: float) -> tuple[np.ndarray, np.ndarray]:
+    """Closest hit along each ray ``o + t d`` with t in [rmin, rmax] against oriented boxes
+    ``(cx, cy, sx, sy, yaw)`` (slab method, 2-D at the lidar's height). Returns (t, hit); a ray whose
+    start lies inside a box hits it at ``rmin``, as PyBullet's ray test does."""
+    b = np.asarray(boxes, dtype=float).reshape(-1, 5)
+    yaw = b[:, 4].tolist()
+    g = np.column_stack([b[:, 0], b[:, 1], b[:, 2] / 2.0, b[:, 3] / 2.0, [math.cos(a) for a in yaw],
+                         [math.sin(a) for a in yaw]]).reshape(-1, 6)
+    t = _slab(ox, oy, cos_d, sin_d, g[:, :, None], rmin, rmax)
+    best = t.min(axis=0) if len(t) else np.full(np.shape(cos_d), np.inf)
+    return best, np.isfinite(best)
+
+
+def _slab(ox, oy, cos_d, sin_d, g, rmin, rmax) -> np.ndarray:
+    """The hit distance of rays from ``o`` along ``d`` on boxes given as columns ``g`` (cx, cy, hx,
+    hy, cos, sin of the yaw), broadcast together; inf where a ray misses its box."""
+    cx, cy, hx, hy, c, s = g[:, 0], g[:, 1], g[:, 2], g[:, 3], g[:, 4], g[:, 5]
+    px, py = ox - cx, oy - cy
+    lx, ly = c * px + s * py, -s * px + c * py                          # origin in the box frame
+    dx, dy = c * cos_d + s * sin_d, -s * cos_d + c * sin_d              # directions in the box frame
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ix, iy = 1.0 / dx, 1.0 / dy
+        t1x, t2x = (-hx - lx) * ix, (hx - lx) * ix
+        t1y, t2y = (-hy - ly) * iy, (hy - ly) * iy
+    tmin = np.maximum(np.minimum(t1x, t2x), np.minimum(t1y, t2y))
+    tmax = np.minimum(np.maximum(t1x, t2x), np.maximum(t1y, t2y))
+    # a ray that starts inside the box (the body within range_min of it) hits at once, as in PyBullet
+    t = np.maximum(tmin, rmin)
+    return np.where((t <= tmax) & (t <= rmax), t, np.inf)
+
+
+def _circle_boxes(x, y, r, g: np.ndarray) -> np.ndarray:
+    """``circle_box_distance`` to every box of the columns ``g`` (cx, cy, hx, hy, cos, sin) at once."""
+    dx, dy = x - g[:, 0], y - g[:, 1]
+    lx, ly = g[:, 4] * dx + g[:, 5] * dy, -g[:, 5] * dx + g[:, 4] * dy
+    qx, qy = np.abs(lx) - g[:, 2], np.abs(ly) - g[:, 3]
+    return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0) - r
+
+
+def _columns(size, position, yaw=0.0) -> list[float]:
+    return [position[0], position[1], size[0] / 2.0, size[1] / 2.0, math.cos(yaw), math.sin(yaw)]
+
+
 class World:
     def __init__(self, scenario: Scenario, profile: RobotProfile = PROFILES["burger_sim"],
                  lidar: LidarConfig | None = None, dt: float = 0.1,
                  perturbation: Perturbation | None = None):
-        self.scenario = scenario
         self.base_profile = profile
         self.profile = profile
         self.lidar = lidar or LidarConfig()
         self.perturb = perturbation or Perturbation()
         self.dt = dt
         self.client = pb.connect(pb.DIRECT)
-        self._walls = [self._box(w.size, w.position, w.yaw) for w in scenario.walls]
+        self._shapes: dict[tuple, int] = {}
+        self._walls: list[int] = []
         self._boxes: list[int] = []
+        self._box_sizes: list = []
+        self.load(scenario)
         self._robot = pb.createMultiBody(
             baseMass=0.0, physicsClientId=self.client,
             baseCollisionShapeIndex=pb.createCollisionShape(
@@ -88,17 +142,29 @@ class World:
         self.angle_increment = 2.0 * math.pi / n
         self.beam_angles = -math.pi + self.angle_increment * np.arange(n)
         self._cos, self._sin = np.cos(self.beam_angles), np.sin(self.beam_angles)
-        self._from = np.zeros((n, 3))
-        self._to = np.zeros((n, 3))
         self.setup: RunSetup | None = None
         self.casts = 0                  # ray batches actually cast (benchmarks report it)
         self.rng = np.random.default_rng(0)
 
     # ------------------------------------------------------------ building
 
+    def load(self, scenario: Scenario) -> None:
+        """Make ``scenario`` this world's (its walls now, its boxes on ``reset``): training on many
+        worlds keeps one PyBullet client, not one per world."""
+        for b in self._walls + self._boxes:
+            pb.removeBody(b, physicsClientId=self.client)
+        self._boxes, self._box_sizes = [], []
+        self.scenario = scenario
+        self._walls = [self._box(w.size, w.position, w.yaw) for w in scenario.walls]
+        self._wall_geo = np.array([_columns(w.size, w.position, w.yaw) for w in scenario.walls]).reshape(-1, 6)
+        self.setup = None
+
     def _box(self, size, position, yaw=0.0) -> int:
         half = [s / 2.0 for s in size]
-        shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=self.client)
+        key = tuple(half)
+        if key not in self._shapes:     # one shape per size: a run's new bodies share them
+            self._shapes[key] = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=self.client)
+        shape = self._shapes[key]
         return pb.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, physicsClientId=self.client,
                                   basePosition=[position[0], position[1], half[2]],
                                   baseOrientation=pb.getQuaternionFromEuler([0, 0, yaw]))
@@ -121,9 +187,21 @@ class World:
         self.setup = setup or self.scenario.draw(seed)
         self.seed = seed
         self.rng = np.random.default_rng(seed + 7919)
-        for b in self._boxes:
-            pb.removeBody(b, physicsClientId=self.client)
-        self._boxes = [self._box(o.size, o.start) for o in self.setup.obstacles]
+        obstacles = self.setup.obstacles
+        sizes = [o.size for o in obstacles]
+        if sizes == self._box_sizes:    # the same scenario's next run: move the bodies it has
+            for b, o in zip(self._boxes, obstacles):
+                pb.resetBasePositionAndOrientation(b, [o.start[0], o.start[1], o.size[2] / 2], [0, 0, 0, 1],
+                                                   physicsClientId=self.client)
+        else:
+            for b in self._boxes:
+                pb.removeBody(b, physicsClientId=self.client)
+            self._boxes, self._box_sizes = [self._box(o.size, o.start) for o in obstacles], sizes
+        self._moving = [i for i, o in enumerate(obstacles) if o.motion is not None]
+        # every body's box as columns (cx, cy, hx, hy, cos, sin): the obstacles', then the walls'
+        self._geo = np.vstack([np.array([_columns(o.size, o.start) for o in obstacles]).reshape(-1, 6),
+                               self._wall_geo])
+        self._reach = np.hypot(self._geo[:, 2], self._geo[:, 3])       # bounding circles' radii
         lo, hi = self.perturb.limit_scale
         if (lo, hi) != (1.0, 1.0):
             k = float(self.rng.uniform(lo, hi))
@@ -162,11 +240,12 @@ class World:
         pb.resetBasePositionAndOrientation(self._robot, [self.x, self.y, self.profile.height / 2],
                                            pb.getQuaternionFromEuler([0, 0, self.yaw]),
                                            physicsClientId=self.client)
-        for b, o in zip(self._boxes, self.setup.obstacles):
-            if o.motion is not None:
-                px, py = o.position(self.t)
-                pb.resetBasePositionAndOrientation(b, [px, py, o.size[2] / 2], [0, 0, 0, 1],
-                                                   physicsClientId=self.client)
+        for i in self._moving:
+            o = self.setup.obstacles[i]
+            px, py = o.position(self.t)
+            self._geo[i, :2] = px, py
+            pb.resetBasePositionAndOrientation(self._boxes[i], [px, py, o.size[2] / 2], [0, 0, 0, 1],
+                                               physicsClientId=self.client)
 
     def step(self, v_cmd: float, w_cmd: float) -> StepInfo:
         """Advance one control period under a velocity command (clamped; non-finite stops)."""
@@ -217,44 +296,103 @@ class World:
         return StepInfo(self.outcome, reached, self.clearance)
 
     def _touching(self) -> bool:
-        for b in self._boxes + self._walls:
-            if pb.getClosestPoints(self._robot, b, distance=0.0, physicsClientId=self.client):
-                return True
-        return False
+        """PyBullet's contact test, asked only of the bodies within a few centimetres of the robot."""
+        near = np.flatnonzero(self._distances() <= TOUCH_MARGIN)
+        bodies = self._boxes + self._walls
+        return any(pb.getClosestPoints(self._robot, bodies[i], distance=0.0, physicsClientId=self.client)
+                   for i in near)
+
+    def _distances(self) -> np.ndarray:
+        return _circle_boxes(self.x, self.y, self.profile.radius, self._geo)
 
     def _clearance(self) -> float:
-        """Distance from the robot's body to the nearest box or wall (analytic, exact for boxes)."""
-        r = self.profile.radius
-        d = math.inf
-        for o, (px, py) in zip(self.setup.obstacles, self.obstacle_positions()):
-            d = min(d, circle_box_distance(self.x, self.y, r, px, py, o.size[0], o.size[1]))
-        for w in self.scenario.walls:
-            d = min(d, circle_box_distance(self.x, self.y, r, *w.position, w.size[0], w.size[1], w.yaw))
-        return d
+        """Distance from the robot's body to the nearest box or wall (analytic, exact for boxes): the
+        nearest few found all at once, then measured one by one, so the figure is the scalar one."""
+        d = self._distances()
+        if not len(d):
+            return math.inf
+        r, obstacles, walls = self.profile.radius, self.setup.obstacles, self.scenario.walls
+        out = math.inf
+        for i in np.flatnonzero(d <= d.min() + 1e-6).tolist():
+            if i < len(obstacles):
+                px, py = self._geo[i, :2].tolist()
+                out = min(out, circle_box_distance(self.x, self.y, r, px, py, *obstacles[i].size[:2]))
+            else:
+                w = walls[i - len(obstacles)]
+                out = min(out, circle_box_distance(self.x, self.y, r, *w.position, w.size[0], w.size[1], w.yaw))
+        return out
 
     # ------------------------------------------------------------ sensors
 
     def ranges(self) -> np.ndarray:
-        """One lidar sweep: 360 rays from the lidar's height, PyBullet's rayTestBatch."""
+        """One lidar sweep: PyBullet's rayTestBatch from the lidar's height, cast only for the beams
+        that pass within some body's bounding circle (the others hit nothing)."""
         L = self.lidar
         if self._clearance() + self.profile.radius > L.range_max + 1e-6:
-            # Our own broadphase: nothing lies within range, so no ray can hit (saves the batch).
+            # nothing lies within range, so no ray can hit (saves the batch)
             return L.drop(np.full(L.beams, np.inf), self.rng)
+        cast = self._beams_near()
+        r = np.full(L.beams, L.range_max)
+        hit = np.zeros(L.beams, dtype=bool)
+        if cast.any():
+            c, s = math.cos(self.yaw), math.sin(self.yaw)
+            dx = c * self._cos[cast] - s * self._sin[cast]
+            dy = s * self._cos[cast] + c * self._sin[cast]
+            # Rays start at range_min, outside the robot's own body, which they must not see.
+            f, t = np.empty((len(dx), 3)), np.empty((len(dx), 3))
+            f[:, 0] = self.x + dx * L.range_min
+            f[:, 1] = self.y + dy * L.range_min
+            f[:, 2] = t[:, 2] = self.profile.lidar_height
+            t[:, 0] = self.x + dx * L.range_max
+            t[:, 1] = self.y + dy * L.range_max
+            hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
+            self.casts += 1
+            ids, _, frac = list(zip(*hits))[:3]
+            r[cast] = L.range_min + np.asarray(frac) * (L.range_max - L.range_min)
+            hit[cast] = np.asarray(ids) >= 0
+        return L.measure(r, hit, self.rng)
+
+    def _sectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The bodies a beam can meet and the beams each can: body ``i`` of ``near`` can be met by
+        the beams ``lo[i]`` to ``lo[i] + width[i] - 1`` (mod the beam count), those within the angle
+        its bounding circle subtends widened by a beam either side; every beam where the circle holds
+        the lidar."""
+        L, n = self.lidar, self.lidar.beams
+        px, py = self._geo[:, 0] - self.x, self._geo[:, 1] - self.y
+        d, reach = np.hypot(px, py), self._reach + 1e-3
+        near = np.flatnonzero(d - reach <= L.range_max)
+        d, reach, px, py = d[near], reach[near], px[near], py[near]
+        half = np.arcsin(np.minimum(reach / np.maximum(d, 1e-9), 1.0))
+        centre = np.arctan2(py, px) - self.yaw - self.beam_angles[0]
+        lo = (np.floor((centre - half) / self.angle_increment).astype(int) - 1) % n
+        width = np.ceil(2.0 * half / self.angle_increment).astype(int) + 3
+        width[(d <= reach) | (width > n)] = n
+        return near, lo, width
+
+    def _beams_near(self) -> np.ndarray:
+        """The beams whose ray can meet some body (the others hit nothing)."""
+        n = self.lidar.beams
+        _, lo, width = self._sectors()
+        # each body's beams [lo, lo + width) on two turns of the circle, counted by a running sum
+        marks = np.zeros(2 * n + 1, dtype=int)
+        np.add.at(marks, lo, 1)
+        np.add.at(marks, lo + width, -1)
+        inside = np.cumsum(marks)[:2 * n] > 0
+        return inside[:n] | inside[n:]
+
+    def analytic_ranges(self) -> np.ndarray:
+        """The same sweep in closed form (``box_ranges``), each body cast only by the beams that can
+        meet it, with the same noise and dropout."""
+        L = self.lidar
+        near, lo, width = self._sectors()
+        body = np.repeat(near, width)
+        beam = (np.repeat(lo, width) + np.arange(len(body)) - np.repeat(np.cumsum(width) - width, width)) % L.beams
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        dx = c * self._cos - s * self._sin
-        dy = s * self._cos + c * self._sin
-        # Rays start at range_min, outside the robot's own body, which they must not see.
-        f, t = self._from, self._to
-        f[:, 0] = self.x + dx * L.range_min
-        f[:, 1] = self.y + dy * L.range_min
-        f[:, 2] = t[:, 2] = self.profile.lidar_height
-        t[:, 0] = self.x + dx * L.range_max
-        t[:, 1] = self.y + dy * L.range_max
-        hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
-        self.casts += 1
-        ids, _, frac = list(zip(*hits))[:3]
-        r = L.range_min + np.asarray(frac) * (L.range_max - L.range_min)
-        return L.measure(r, np.asarray(ids) >= 0, self.rng)
+        cos_d = c * self._cos[beam] - s * self._sin[beam]
+        sin_d = s * self._cos[beam] + c * self._sin[beam]
+        r = np.full(L.beams, np.inf)
+        np.minimum.at(r, beam, _slab(self.x, self.y, cos_d, sin_d, self._geo[body], L.range_min, L.range_max))
+        return L.measure(r, np.isfinite(r), self.rng)
 
     def scan(self, stamp: float | None = None) -> Scan:
         return Scan(stamp=self.t if stamp is None else stamp, angle_min=float(self.beam_angles[0]),
