@@ -100,6 +100,7 @@ class Scenario:
     obstacles: list[ObstacleSpec] = field(default_factory=list)
     runs: int = 5
     time_limit: float = 120.0
+    replan: bool = True            # the planner may replan the global path on what its lidar sees
     description: str = ""
     path: str = ""
 
@@ -169,7 +170,7 @@ class _Checker:
 
 
 _TOP = {"name", "description", "world", "robot", "goals", "goal_tolerance", "global_planner",
-        "obstacles", "runs", "time_limit"}
+        "obstacles", "runs", "time_limit", "replan"}
 
 
 def parse_scenario(data, where: str = "<scenario>", base=".") -> Scenario:
@@ -249,12 +250,15 @@ def parse_scenario(data, where: str = "<scenario>", base=".") -> Scenario:
     runs = data.get("runs", 5)
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         c.fail("runs", f"expected a positive integer, got {runs!r}")
+    replan = data.get("replan", True)
+    if not isinstance(replan, bool):
+        c.fail("replan", f"expected true or false, got {replan!r}")
     desc = data.get("description", "")
     if not isinstance(desc, str):
         c.fail("description", "expected a string")
     return Scenario(name=name, description=desc, bounds=((x0, y0), (x1, y1)), start=start, goals=goals,
                     goal_tolerance=c.num(data.get("goal_tolerance", 0.2), "goal_tolerance", positive=True),
-                    global_planner=gp, walls=walls, obstacles=obstacles, runs=runs,
+                    global_planner=gp, walls=walls, obstacles=obstacles, runs=runs, replan=replan,
                     time_limit=c.num(data.get("time_limit", 120.0), "time_limit", positive=True))
 
 

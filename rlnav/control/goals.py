@@ -12,8 +12,14 @@ here one :class:`GoalHandler` takes what arrives on the bus and sets the core's 
 - **Goals**: one the core already steers for changes nothing; one on the followed plan says which of
   its goals is next; any other is a bare goal, planned for from the robot's position (straight: the
   planner holds no map), refused beyond :data:`MAX_GOAL_DISTANCE_M`.
-- **Replanning** (off by default, as in the paper): every ``replan_period`` seconds, A* around what
-  the scan sees, to the same goals.
+- **Replanning** (as move_base and Nav2 replan, for every plugin): each state's scan is marked in a
+  rolling :class:`~rlnav.control.costmap.Costmap`; every ``replan_period`` seconds on the clock of the
+  states (the sim's in lockstep, so a run replans the same every time), if the followed plan runs
+  through a lethal cell, A* plans again from the robot through the goals left, on the costmap alone:
+  the planner holds no static map (the sim sends the plan it made on its walls, not the walls), and
+  the lidar sees walls as it sees clutter. A plan that stays clear is kept, so the path does not flip
+  between the two sides of an obstacle at each replan. Replans failing for :data:`NO_PLAN_AFTER_S`
+  in a row set :attr:`GoalHandler.no_plan`: the goals cannot be reached.
 """
 
 from __future__ import annotations
@@ -25,24 +31,30 @@ import numpy as np
 
 from rlnav import global_planner
 from rlnav.control.core import PlannerCore
-from rlnav.control.plugin import scan_points_world
-from rlnav.geometry import closest_point_on_path, resample_polyline
+from rlnav.control.costmap import Costmap
+from rlnav.geometry import closest_point_on_path
 from rlnav.messages import MAX_PATH_POSES, Episode, Scan
 
 MAX_GOAL_DISTANCE_M = 1000.0  # a local planner's plan, not a road trip
+NO_PLAN_AFTER_S = 5.0         # replans failing this long in a row: the goals cannot be reached
 
 
-def replan_around(pose, goal, points: np.ndarray, radius: float, margin: float = 0.15) -> np.ndarray:
-    """A global plan from ``pose`` to ``goal`` on a grid where the scanned points are obstacles."""
-    lo = np.minimum(pose[:2], goal) - 4.0
-    hi = np.maximum(pose[:2], goal) + 4.0
-    grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], radius, resolution=0.1)
-    if len(points):
-        X, Y = np.meshgrid(lo[0] + (np.arange(grid.nx) + 0.5) * grid.res,
-                           lo[1] + (np.arange(grid.ny) + 0.5) * grid.res, indexing="ij")
-        for px, py in points[:: max(1, len(points) // 200)]:
-            grid.occ |= (X - px) ** 2 + (Y - py) ** 2 <= (radius + margin) ** 2
-    return resample_polyline(global_planner.astar(grid, pose[:2], goal), global_planner.SPACING)
+def plan_on_costmap(costmap: Costmap, start, goals) -> np.ndarray:
+    """A global plan from ``start`` through ``goals`` on the costmap's lethal cells (unknown space, outside
+    its window, is free, as Nav2's with ``track_unknown_space: false``); NoPathError if there is none."""
+    pts = np.vstack([np.asarray(start[:2], float), np.asarray(goals, float).reshape(-1, 2)])
+    res, o = costmap.res, costmap.origin
+    lo = np.minimum(pts.min(axis=0), o) - 1.0
+    hi = np.maximum(pts.max(axis=0), o + costmap.n * res) + 1.0
+    lo = np.floor(lo / res) * res                      # the grid's cells are the costmap's
+    grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], 0.0, resolution=res)
+    i0, j0 = np.rint((o - lo) / res).astype(int)
+    grid.occ[i0:i0 + costmap.n, j0:j0 + costmap.n] = costmap.lethal()
+    # The robot stands in the inflation of what it passes: it must be able to leave it.
+    ci, cj = grid.cell(start[:2])
+    r = int(math.ceil(costmap.inflation / res))
+    grid.occ[max(ci - r, 0):ci + r + 1, max(cj - r, 0):cj + r + 1] = False
+    return global_planner._chain(list(pts), lambda a, b: global_planner.astar(grid, a, b))
 
 
 def _points(v, what: str, limit: int) -> list[tuple[float, float]]:
@@ -79,6 +91,9 @@ class GoalHandler:
     def __init__(self, core: PlannerCore, replan: bool = False, replan_period: float = 1.0):
         self.core = core
         self.replan, self.replan_period = replan, replan_period
+        self.costmap = Costmap(core.profile.radius)
+        self.no_plan: str | None = None           # why the goals cannot be reached, once they cannot
+        self.failing_since: float | None = None   # the first of the replans failing in a row
         self.run: RunStart | None = None          # the run followed
         self.pending: dict[int, RunStart] = {}    # lockstep: runs started whose first state is yet to come
         self.followed: np.ndarray | None = None   # the last plan given from outside (not a replan)
@@ -112,7 +127,9 @@ class GoalHandler:
     def _follow(self, plan: np.ndarray, goals) -> None:
         self.followed, self.goal = plan, None
         self.core.set_plan(plan, goals)
-        self.last_replan = -math.inf               # a run replans the same whatever ran before it
+        # a run replans the same whatever ran before it
+        self.last_replan, self.failing_since, self.no_plan = -math.inf, None, None
+        self.costmap.reset()
 
     def _older(self, stamp: float) -> bool:
         return self.run is not None and stamp < self.run.stamp
@@ -152,12 +169,28 @@ class GoalHandler:
         self.goal = goal
 
     def maybe_replan(self, now: float, pose, scan: Scan) -> None:
+        """Mark the scan in the costmap; every ``replan_period`` (on the clock of ``now``) plan again,
+        from the robot through the goals left, if the followed plan runs through a lethal cell. Replans
+        failing for :data:`NO_PLAN_AFTER_S` set :attr:`no_plan`."""
         c = self.core
-        if not self.replan or c.plan is None or now - self.last_replan < self.replan_period:
+        if not self.replan or c.plan is None or self.no_plan is not None:
+            return
+        self.costmap.update(pose, scan)
+        if now - self.last_replan < self.replan_period:
             return
         self.last_replan = now
-        try:
-            plan = replan_around(pose, np.asarray(c.goals[-1]), scan_points_world(scan, pose), c.profile.radius)
-        except global_planner.NoPathError:
+        ahead = c.plan[closest_point_on_path(c.plan, pose[:2])[1] + 1:]
+        ahead = ahead[np.hypot(*(ahead - np.asarray(pose[:2])).T) > 2 * self.costmap.inflation]
+        if not self.costmap.blocked(ahead):
+            self.failing_since = None
             return
+        goals = c.goals[c.goal_checker.index:]
+        try:
+            plan = plan_on_costmap(self.costmap, pose, goals)
+        except global_planner.NoPathError as e:
+            self.failing_since = now if self.failing_since is None else self.failing_since
+            if now - self.failing_since >= NO_PLAN_AFTER_S:
+                self.no_plan = f"no path to goal ({goals[-1][0]:.3g}, {goals[-1][1]:.3g}) for {NO_PLAN_AFTER_S:g} s: {e}"
+            return
+        self.failing_since = None
         c.replace_plan(plan)

@@ -18,6 +18,7 @@ the 95% interval of success, BARN's metric and a per-world paired comparison of 
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import math
@@ -126,8 +127,9 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
             pargs = ["planner", "--planner", planner, "--lockstep", "--profile", profile, *common]
             if model:
                 pargs += ["--model", str(model)]
-            if replan:
-                pargs.append("--replan")
+            # None: as the scenario files say (on unless one turns it off: the paper's keep their global path)
+            replan = all(sc.replan for sc in scs) if replan is None else replan
+            pargs.append("--replan" if replan else "--no-replan")
             kids.start("planner", rlnav_argv(*pargs), restart=False)
             kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n * len(scs)),
                                          "--seed", str(seed), "--profile", profile, *common), restart=False)
@@ -290,7 +292,9 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i")
     p.add_argument("--json", default=None, metavar="OUT", help="write the evaluation JSON here")
     p.add_argument("--profile", default="burger_sim", help="robot profile")
-    p.add_argument("--replan", action="store_true", help="turn the planner's global replanning on")
+    p.add_argument("--replan", action=argparse.BooleanOptionalAction, default=None,
+                   help="the planner's global replanning on a costmap of the scan (default: as the scenario "
+                        "file says, on unless it has 'replan: false')")
     p.add_argument("--paper", action="store_true", help="all six rows of the paper for all four planners")
     p.add_argument("--suite", default=None, metavar="NAME",
                    help="every planner on a suite of generated worlds (scenarios/suites/NAME.yaml)")
@@ -377,7 +381,7 @@ def run_paper(args, logs) -> int:
     results.sort(key=lambda r: (PAPER_ROWS.index(r["scenario"]) if r["scenario"] in PAPER_ROWS else 99,
                                 PAPER_PLANNERS.index(r["planner"])))
     cmd = "rlnav eval --paper" + (f" --runs {args.runs}" if args.runs else "") + f" --seed {args.seed}" + \
-          (" --replan" if args.replan else "")
+          ("" if args.replan is None else " --replan" if args.replan else " --no-replan")
     md = f"Command: `{cmd}`\n\n" + markdown_table(results) + "\n"
     if missing:
         md += f"\nNot run (no model): {', '.join(missing)}\n"
@@ -466,7 +470,7 @@ def run_suite(args, logs: Path | None) -> int:
                         out / "worst" / f"{planner}_{res['scenario']}_run{r['run']}.png", walls[res["scenario"]])
     cmd = (f"rlnav eval --suite {suite.name} --split {args.split}" + (f" --worlds {args.worlds}" if args.worlds else "")
            + (f" --runs {args.runs}" if args.runs else "") + f" --seed {args.seed} --profile {args.profile}"
-           + (" --replan" if args.replan else ""))
+           + ("" if args.replan is None else " --replan" if args.replan else " --no-replan"))
     table = markdown(rows, pairs)
     md = (f"Command: `{cmd}` ({args.split} split, {len(worlds)} worlds: the first {args.worlds or suite.worlds} "
           f"seeds of each family's {args.split} range, {runs} runs each; {wall:.0f} s of wall time)\n\n{table}\n")

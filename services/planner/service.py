@@ -18,13 +18,16 @@ and goals, :class:`GoalHandler`; this file only moves messages.
   as the same command, when a ``get`` finds the sim still at the state answered.
 - Plans and goals: see :mod:`rlnav.control.goals` (a bare goal is planned for straight; one more
   than 1 km away is dropped and counted).
-- ``--replan``: global replanning around what the scan sees, every ``--replan-period`` seconds (off
-  by default, as in the paper: the box is not in the map).
+- Replanning (on; ``--no-replan`` turns it off, as the paper's scenario files do): the global path
+  is planned again on a rolling costmap of the scan when it runs into what the scan sees, at most every
+  ``--replan-period`` seconds of the clock the states are on. Goals that cannot be reached stop the
+  robot with the status ``no_plan``, said once on ``goal_status`` and in one line on stdout.
 - ``rlnav/<robot>/estop``: msgpack ``{"stop": bool}``.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import threading
@@ -149,17 +152,29 @@ class PlannerNode:
         pose, vel = (o.x, o.y, o.yaw), (o.v, o.w)
         if self.lockstep:
             now = max(o.stamp, s.stamp)
-            self.goals.maybe_replan(now, pose, s)
+            if self.replan_or_stop(now, pose, s):
+                return self.core.halt("no_plan")
             return self.core.compute(now, pose, vel, s, scan_stamp=s.stamp, odom_stamp=o.stamp)
         if self.halted:                  # the watchdog stopped the robot: start again from rest
             with self.cv:
                 self.halted = False
             self.core.halt("stale")
         now = time.monotonic()
-        self.goals.maybe_replan(now, pose, s)
+        if self.replan_or_stop(now, pose, s):
+            return self.core.halt("no_plan")
         # aged by stop_lead, so the core's stale rule agrees with the watchdog's
         return self.core.compute(now, pose, vel, s, scan_stamp=self.scan_rx - self.stop_lead,
                                  odom_stamp=self.odom_rx - self.stop_lead)
+
+    def replan_or_stop(self, now: float, pose, scan) -> bool:
+        """Replan if it is time; True while the goals cannot be reached (said once, when found)."""
+        g = self.goals
+        known = g.no_plan
+        g.maybe_replan(now, pose, scan)
+        if g.no_plan is not None and known is None:
+            print(f"[rlnav] planner: no_plan: {g.no_plan}", flush=True)
+            self.bus.put(self.keys.goal_status, msg.pack({"status": "no_plan", "reason": g.no_plan}), reliable=True)
+        return g.no_plan is not None
 
     def answer(self) -> bool:
         """Lockstep: answer the state held if it is new and whole, and its run's plan is known."""
@@ -286,8 +301,9 @@ def add_arguments(p) -> None:
     p.add_argument("--profile", default="burger_sim", choices=sorted(PROFILES), help="robot profile")
     p.add_argument("--lockstep", action="store_true", help="answer each new scan once (sim's clock)")
     p.add_argument("--rate", type=float, default=10.0, help="control rate in Hz (real time)")
-    p.add_argument("--replan", action="store_true", help="global replanning around scanned obstacles (off by default)")
-    p.add_argument("--replan-period", type=float, default=1.0, help="seconds between replans with --replan")
+    p.add_argument("--replan", action=argparse.BooleanOptionalAction, default=True,
+                   help="replan the global path on a rolling costmap of the scan when it is blocked (on by default)")
+    p.add_argument("--replan-period", type=float, default=1.0, help="seconds at least between replans")
     p.add_argument("--no-smoother", action="store_true", help="turn the velocity smoother off")
     p.add_argument("--stop-lead", type=float, default=STOP_LEAD_S,
                    help="real time: seconds before scan or odom turn 0.5 s old at which the stop is sent "
@@ -297,6 +313,9 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     if args.rate <= 0 or not math.isfinite(args.rate):
         print("rlnav planner: --rate must be positive", file=sys.stderr)
+        return 2
+    if not (args.replan_period > 0 and math.isfinite(args.replan_period)):
+        print("rlnav planner: --replan-period must be positive", file=sys.stderr)
         return 2
     if not (0.0 <= args.stop_lead < 0.5):
         print("rlnav planner: --stop-lead must be in [0, 0.5) seconds", file=sys.stderr)

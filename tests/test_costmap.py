@@ -1,0 +1,129 @@
+"""The rolling costmap (marking, inflation, clearing by raytrace) and the replanning on it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rlnav import global_planner
+from rlnav.control.core import PlannerCore
+from rlnav.control.costmap import Costmap
+from rlnav.control.goals import NO_PLAN_AFTER_S, GoalHandler, RunStart, plan_on_costmap
+from rlnav.messages import Scan
+from rlnav.profile import PROFILES
+from rlnav.scenario import parse_scenario
+from rlnav.sim.world import World
+
+PROFILE = PROFILES["burger_sim"]
+
+
+def scan_of(ranges) -> Scan:
+    """360 beams, counter-clockwise from straight ahead; inf is no return."""
+    return Scan(stamp=0.0, angle_min=0.0, angle_increment=2 * math.pi / 360, range_min=0.12, range_max=3.5,
+                ranges=np.asarray(ranges, dtype=np.float32))
+
+
+def one_return(r: float) -> Scan:
+    ranges = np.full(360, np.inf)
+    ranges[0] = r
+    return scan_of(ranges)
+
+
+def lethal_at(cm: Costmap, x: float, y: float) -> bool:
+    return cm.blocked([(x, y)])
+
+
+def test_a_return_is_marked_and_inflated_by_the_radius():
+    cm = Costmap(inflation=0.2)
+    cm.update((0.0, 0.0, 0.0), one_return(1.0))
+    i, j = np.floor(np.array([1.0, 0.0]) / cm.res).astype(int) - np.asarray(cm.corner)
+    assert cm.marks[i, j] and cm.marks.sum() == 1
+    assert lethal_at(cm, 1.0, 0.0) and lethal_at(cm, 1.0, 0.17) and lethal_at(cm, 0.85, 0.0)
+    assert not lethal_at(cm, 1.0, 0.3) and not lethal_at(cm, 0.7, 0.0)
+
+
+def test_the_scan_in_the_robots_frame_lands_where_it_is_in_the_world():
+    cm = Costmap(inflation=0.0)
+    cm.update((2.0, -1.0, math.pi / 2), one_return(1.5))      # facing +y
+    assert lethal_at(cm, 2.0, 0.5) and not lethal_at(cm, 3.5, -1.0)
+
+
+def test_a_walker_who_has_passed_is_cleared_by_the_beams_through_it():
+    cm = Costmap(inflation=0.1)
+    cm.update((0.0, 0.0, 0.0), one_return(1.0))
+    assert lethal_at(cm, 1.0, 0.0)
+    cm.update((0.0, 0.0, 0.0), one_return(2.5))                 # the beam now passes where it stood
+    assert not lethal_at(cm, 1.0, 0.0) and lethal_at(cm, 2.5, 0.0)
+    cm.update((0.0, 0.0, 0.0), scan_of(np.full(360, np.inf)))   # no return clears up to raytrace_range
+    assert not lethal_at(cm, 2.5, 0.0)
+
+
+def test_marks_behind_a_nearer_return_stay_and_leave_with_the_window():
+    cm = Costmap(inflation=0.0, size=4.0)
+    cm.update((0.0, 0.0, 0.0), one_return(1.0))
+    near = scan_of(np.full(360, 0.3))                           # every beam stops short of it
+    cm.update((0.0, 0.0, 0.0), near)
+    assert lethal_at(cm, 1.0, 0.0)
+    cm.update((-0.5, 0.0, 0.0), near)                           # the window moves by whole cells
+    assert lethal_at(cm, 1.0, 0.0)
+    cm.update((-3.5, 0.0, 0.0), near)                           # out of the window: forgotten
+    cm.update((0.0, 0.0, 0.0), near)
+    assert not lethal_at(cm, 1.0, 0.0)
+
+
+BOX = [{"size": [0.4, 1.2, 1.0], "position": [1.5, 0.0]}]   # across the straight way, not in the map
+
+
+def handler(obstacles, goal, replan: bool = True):
+    """A world whose map has none of ``obstacles``, and a goal handler following its run."""
+    w = World(parse_scenario({
+        "name": "replan", "world": {"bounds": [[-3.0, -3.0], [6.0, 3.0]], "walls": []},
+        "robot": {"start": [0.0, 0.0, 0.0]}, "goals": [goal], "obstacles": obstacles, "runs": 1}), PROFILE)
+    w.reset(0)
+    g = GoalHandler(PlannerCore("dwa", PROFILE), replan=replan)
+    g.start_run(RunStart(0, 0.0, w.plan, w.goals), lockstep=False)
+    return w, g
+
+
+def test_the_plan_is_replanned_around_an_unmapped_box():
+    w, g = handler(BOX, [3.5, 0.0])
+    through = g.core.plan
+    assert (np.abs(through[:, 1]) < 0.3).all()                 # the map has no box: straight through it
+    g.maybe_replan(0.0, (w.x, w.y, w.yaw), w.scan())
+    plan = g.core.plan
+    assert plan is not through and np.allclose(plan[-1], (3.5, 0.0))
+    # it passes the face the lidar sees (x = 1.3, |y| <= 0.6) the robot's radius beyond its end
+    k = np.argmax(plan[:, 0] >= 1.3)
+    y = np.interp(1.3, plan[k - 1:k + 1, 0], plan[k - 1:k + 1, 1])
+    assert abs(y) >= 0.6 + PROFILE.radius - 0.05
+    g.maybe_replan(0.5, (w.x, w.y, w.yaw), w.scan())           # within the period: nothing new
+    assert g.core.plan is plan
+    g.maybe_replan(1.0, (w.x, w.y, w.yaw), w.scan())           # a plan clear of the marks is kept
+    assert g.core.plan is plan
+
+
+def test_replanning_off_keeps_the_plan():
+    w, g = handler(BOX, [3.5, 0.0], replan=False)
+    plan = g.core.plan
+    g.maybe_replan(0.0, (w.x, w.y, w.yaw), w.scan())
+    assert g.core.plan is plan
+
+
+def test_a_goal_that_cannot_be_reached_is_no_plan_after_replans_fail():
+    # a pen of boxes the map does not have, all around the robot; the scan sees it whole
+    pen = [{"size": [2.2, 0.2, 1.0], "position": [0.0, y]} for y in (-1.0, 1.0)] + \
+          [{"size": [0.2, 2.2, 1.0], "position": [x, 0.0]} for x in (-1.0, 1.0)]
+    w, g = handler(pen, [3.5, 0.0])
+    with pytest.raises(global_planner.NoPathError):
+        g.costmap.update((w.x, w.y, w.yaw), w.scan())
+        plan_on_costmap(g.costmap, (w.x, w.y), w.goals)
+    t = 0.0
+    while g.no_plan is None and t <= NO_PLAN_AFTER_S + 1.0:
+        g.maybe_replan(t, (w.x, w.y, w.yaw), w.scan())
+        t += 0.5
+    assert g.no_plan is not None and "(3.5, 0)" in g.no_plan
+    assert t == pytest.approx(NO_PLAN_AFTER_S + 0.5)           # not before the replans failed that long
+    g.start_run(RunStart(1, w.t, w.plan, [(-2.0, 0.0)]), lockstep=False)   # a new run starts afresh
+    assert g.no_plan is None
