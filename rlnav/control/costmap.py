@@ -44,6 +44,7 @@ class Costmap:
         self.marks = np.zeros((self.n, self.n), dtype=bool)
         self.corner = None                 # cell index (world) of the grid's [0, 0]
         self._disk = _disk(inflation, resolution)
+        self._steps = np.arange(0.0, raytrace_range, resolution / 2)   # samples along a beam, two a cell
 
     def reset(self) -> None:
         self.marks[:] = False
@@ -60,11 +61,12 @@ class Costmap:
             self.marks = _shift(self.marks, self.corner[0] - corner[0], self.corner[1] - corner[1])
         self.corner = corner
 
-    def _cells(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _cells(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Grid indices of world points, only those inside the window."""
-        ij = np.floor(pts / self.res).astype(np.int64) - np.asarray(self.corner)
-        ok = (ij >= 0).all(axis=1) & (ij < self.n).all(axis=1)
-        return ij[ok, 0], ij[ok, 1]
+        i = np.floor(x / self.res).astype(np.int64) - self.corner[0]
+        j = np.floor(y / self.res).astype(np.int64) - self.corner[1]
+        ok = (i >= 0) & (i < self.n) & (j >= 0) & (j < self.n)
+        return i[ok], j[ok]
 
     def update(self, pose, scan: Scan) -> None:
         """Clear along every beam, then mark its return (a return beyond the window only clears)."""
@@ -73,14 +75,12 @@ class Costmap:
         r = np.asarray(scan.ranges, dtype=np.float64)
         hit = np.isfinite(r) & (r >= scan.range_min) & (r < scan.range_max)
         a = scan.angles() + yaw
-        reach = np.where(hit, r - self.res, self.raytrace_range)    # stop short of the return's cell
-        reach = np.clip(reach, 0.0, self.raytrace_range)
-        steps = np.arange(0.0, self.raytrace_range, self.res / 2)
-        t = np.minimum(steps[None, :], reach[:, None])              # past its reach a beam repeats its end
-        ray = np.stack([x + t * np.cos(a)[:, None], y + t * np.sin(a)[:, None]], axis=-1).reshape(-1, 2)
-        self.marks[self._cells(ray)] = False
-        ends = np.column_stack([x + r[hit] * np.cos(a[hit]), y + r[hit] * np.sin(a[hit])])
-        self.marks[self._cells(ends)] = True
+        c, s = np.cos(a), np.sin(a)
+        # a beam clears up to one cell short of its return, or raytrace_range without one
+        reach = np.clip(np.where(hit, r - self.res, self.raytrace_range), 0.0, self.raytrace_range)
+        t = np.minimum(self._steps[None, :], reach[:, None])       # past its reach a beam repeats its end
+        self.marks[self._cells(x + t * c[:, None], y + t * s[:, None])] = False
+        self.marks[self._cells(x + r[hit] * c[hit], y + r[hit] * s[hit])] = True
 
     def lethal(self) -> np.ndarray:
         """The marks inflated by the robot's radius (bool, [i, j] = x, y)."""
@@ -92,5 +92,6 @@ class Costmap:
 
     def blocked(self, points) -> bool:
         """Whether any of ``points`` (world (x, y)) lies in a lethal cell of the window."""
-        i, j = self._cells(np.asarray(points, dtype=float).reshape(-1, 2))
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        i, j = self._cells(p[:, 0], p[:, 1])
         return bool(self.lethal()[i, j].any()) if len(i) else False
