@@ -1,7 +1,10 @@
 """``rlnav bench sim`` and ``rlnav bench loop``: the simulator's figures.
 
 - sim: steps per second of one World (360-beam lidar, one box) in this process, and a cProfile
-  breakdown of where a step's time goes.
+  breakdown of where a step's time goes; then worlds of many bodies (generated ones with ``--family``
+  and ``--seeds``, and a synthetic clutter field of ``--clutter`` boxes) with PyBullet's lidar and the
+  analytic one, and what building a world costs (a new PyBullet client, another scenario loaded into
+  one, a new run of the same scenario).
 - loop: the lockstep loop between a real ``rlnav sim --lockstep`` process and this process as the
   client (each scan answered with a cmd_vel), peer to peer and through a router; then the real-time
   latency from a scan's publication to the cmd_vel's arrival, between two processes.
@@ -10,6 +13,7 @@
 from __future__ import annotations
 
 import cProfile
+import math
 import os
 import pstats
 import signal
@@ -25,19 +29,129 @@ from rlnav.procs import free_port, wait_port
 from rlnav.protocol import RobotKeys
 
 
+PAPER_TARGET, MANY_TARGET = 3000, 1000     # steps/s: the paper's worlds, a world of 250 bodies
+MANY_TARGET_BODIES = 250
+
+
 def add_sim_arguments(p) -> None:
     p.add_argument("--steps", type=int, default=5000)
-    p.add_argument("--scenario", default="scn1b")
+    p.add_argument("--scenario", default="scn1b", help="a shipped name or a scenario file")
     p.add_argument("--beams", type=int, default=360)
+    p.add_argument("--family", help="also bench generated worlds of this family (rlnav worlds)")
+    p.add_argument("--seeds", default="20000", help="the generated worlds' seeds, A:B or A (with --family)")
+    p.add_argument("--clutter", type=int, default=250, help="boxes in the synthetic clutter world (0: none)")
+
+
+def clutter_world(n: int, seed: int = 0):
+    """A synthetic clutter field of ``n`` boxes the sizes of merged BARN cells (0.15 to 0.45 m), as
+    dense as a BARN world (3.5 boxes per square metre), none within 0.5 m of the robot's start."""
+    from rlnav.scenario import parse_scenario
+    rng = np.random.default_rng(seed)
+    half = math.sqrt(n / 3.5) / 2
+    boxes = []
+    while len(boxes) < n:
+        x, y = rng.uniform(-half, half, 2)
+        if math.hypot(x, y) >= 0.5:
+            sx, sy = rng.choice([0.15, 0.3, 0.45], 2)
+            boxes.append({"size": [float(sx), float(sy), 1.0], "position": [float(x), float(y)]})
+    edge = half + 1.0
+    return parse_scenario({"name": f"clutter{n}", "world": {"bounds": [[-edge, -edge], [edge, edge]]},
+                           "robot": {"start": [0.0, 0.0, 0.0]}, "goals": [[half + 0.5, 0.0]],
+                           "global_planner": "straight", "obstacles": boxes, "runs": 1})
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _stepping(world, cmds, scan) -> float:
+    """Steps per second of step + scan alone (a run that ends is restarted outside the clock)."""
+    world.reset(0)
+    spent = 0.0
+    for i, (v, w) in enumerate(cmds):
+        if world.outcome is not None:
+            world.reset(i)
+        t0 = time.perf_counter()
+        world.step(v, w)
+        scan()
+        spent += time.perf_counter() - t0
+    return len(cmds) / spent
+
+
+def _generated(args) -> list:
+    """The worlds of ``--family`` and ``--seeds``, as ``rlnav worlds`` writes them."""
+    if not args.family:
+        return []
+    import yaml
+    from rlnav.scenario import parse_scenario
+    from rlnav.worlds.cli import parse_seeds
+    from rlnav.worlds.make import make_world
+    return [parse_scenario(yaml.safe_load(make_world(args.family, s)[0]), f"{args.family} {s}")
+            for s in parse_seeds(args.seeds)]
+
+
+def _many_bodies(args, worlds: list, cmds) -> None:
+    from rlnav.sim.world import LidarConfig, World
+    if args.clutter > 0:
+        worlds.append(clutter_world(args.clutter))
+    for sc in worlds:
+        world = World(sc, lidar=LidarConfig(beams=args.beams))
+        n = len(sc.obstacles) + len(sc.walls)
+        for name, scan in (("PyBullet lidar", world.ranges), ("analytic lidar", world.analytic_ranges)):
+            rate = _stepping(world, cmds, scan)
+            print(f"bench sim: {sc.name} ({n} bodies), {name}: {rate:,.0f} steps/s (target >= {MANY_TARGET:,} "
+                  f"with {MANY_TARGET_BODIES} bodies)")
+        world.close()
+    if worlds:
+        _builds(worlds[-1], World)
+
+
+def _builds(sc, World, n: int = 20) -> None:
+    """What a world costs to build: a new PyBullet client per world, against one client that loads
+    each world in turn (a mixed stage of many scenarios) or moves its bodies for a new run."""
+    other = clutter_world(len(sc.obstacles), seed=1)
+    rss = _rss_mib()
+    t0 = time.perf_counter()
+    fresh = [World(sc) for _ in range(n)]
+    for w in fresh:
+        w.reset(0)
+    new_ms = (time.perf_counter() - t0) / n * 1e3
+    new_mib = (_rss_mib() - rss) / n
+    for w in fresh:
+        w.close()
+    world = World(sc)
+    world.reset(0)
+    rss = _rss_mib()
+    t0 = time.perf_counter()
+    for i in range(n):
+        world.load(other if i % 2 == 0 else sc)
+        world.reset(i)
+    load_ms = (time.perf_counter() - t0) / n * 1e3
+    load_mib = _rss_mib() - rss
+    t0 = time.perf_counter()
+    for i in range(n):
+        world.reset(i)
+    reset_ms = (time.perf_counter() - t0) / n * 1e3
+    world.close()
+    print(f"bench sim: building {sc.name}: a new PyBullet world {new_ms:.1f} ms and {new_mib:.1f} MiB each; "
+          f"another scenario loaded into one world {load_ms:.1f} ms, {load_mib:+.1f} MiB over {n} loads; "
+          f"a new run of the same scenario {reset_ms:.2f} ms")
 
 
 def run_sim(args) -> int:
     from rlnav.scenario import load_scenario
     from rlnav.sim.world import LidarConfig, World
+    from rlnav.worlds.make import WorldError
 
+    try:
+        worlds = _generated(args)
+    except WorldError as e:
+        print(f"rlnav bench sim: {e}", file=sys.stderr)
+        return 2
     world = World(load_scenario(args.scenario), lidar=LidarConfig(beams=args.beams))
     rng = np.random.default_rng(0)
-    cmds = rng.uniform([0.0, -1.0], [1.0, 1.0], size=(args.steps, 2))
+    cmds = rng.uniform([0.0, -1.0], [1.0, 1.0], size=(max(args.steps, 200), 2))
 
     def loop(n):
         world.reset(0)
@@ -54,8 +168,9 @@ def run_sim(args) -> int:
     dt = time.perf_counter() - t0
     print(f"bench sim: {args.steps} steps ({args.beams}-beam lidar, {args.scenario}, random commands) in {dt:.2f} s "
           f"= {args.steps / dt:,.0f} steps/s ({dt / args.steps * 1e3:.3f} ms/step); "
-          f"the box was in lidar range (rays cast) on {world.casts / args.steps:.0%} of steps")
-    # Worst case: the box always in range, every step casts all its rays.
+          f"the box was in lidar range (rays cast) on {world.casts / args.steps:.0%} of steps "
+          f"(target >= {PAPER_TARGET:,} in the paper's worlds)")
+    # Worst case: the box always in range, every step casts its rays.
     world.reset(0)
     world.x, world.y = -1.5, 0.3
     t0 = time.perf_counter()
@@ -68,13 +183,13 @@ def run_sim(args) -> int:
     loop(min(args.steps, 3000))
     prof.disable()
     st = pstats.Stats(prof)
-    total = sum(v[3] for v in st.stats.values() if v[3] > 0) or 1.0
     rows = sorted(st.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:8]
     print("bench sim: profile (own time, top 8):")
     tt = sum(v[2] for v in st.stats.values())
     for (f, line, name), v in rows:
         print(f"  {v[2] / tt * 100:5.1f}%  {name} ({os.path.basename(f)}:{line})")
     world.close()
+    _many_bodies(args, worlds, cmds[:args.steps])
     return 0
 
 

@@ -1,0 +1,92 @@
+"""The lidar: beams culled by bounding circles give PyBullet's own scan bit for bit, and the analytic
+lidar agrees with PyBullet's rayTestBatch (the referee) within a millimetre on 10,000 random scans,
+in the paper's worlds and in clutter of 250 boxes."""
+
+import math
+
+import numpy as np
+
+from rlnav.scenario import load_scenario
+from rlnav.sim.world import World, _circle_boxes
+from services.sim.bench import clutter_world
+
+PAPER = ("scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4", "train_stage2")
+MM = 1e-3
+
+
+def worlds():
+    return [load_scenario(n) for n in PAPER] + [clutter_world(250, seed) for seed in range(5)]
+
+
+def random_poses(world: World, n: int, rng: np.random.Generator):
+    """``n`` random poses (and times, so moving boxes move) clear of every body by 2 cm: a ray that
+    starts inside a box is where PyBullet's answer is not consistent."""
+    (x0, y0), (x1, y1) = world.scenario.bounds
+    done = 0
+    while done < n:
+        if done % 20 == 0:
+            world.reset(int(rng.integers(1000)))
+        world.x, world.y, world.yaw = rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(-math.pi, math.pi)
+        world.t = rng.uniform(0.0, 60.0)
+        world._place()
+        if world._clearance() >= 0.02:
+            done += 1
+            yield
+
+
+def full_scan(world: World) -> np.ndarray:
+    """PyBullet's scan with every beam cast (no cull)."""
+    near = world._beams_near
+    world._beams_near = lambda: np.ones(world.lidar.beams, dtype=bool)
+    try:
+        return world.ranges()
+    finally:
+        world._beams_near = near
+
+
+def test_culled_beams_give_pybullets_scan_bit_for_bit():
+    rng = np.random.default_rng(1)
+    for sc in worlds():
+        w = World(sc)
+        for _ in random_poses(w, 40, rng):
+            assert np.array_equal(w.ranges(), full_scan(w)), sc.name
+        w.close()
+
+
+def within_a_millimetre(w: World, i: int, analytic: float, pybullet: float) -> bool:
+    """Whether PyBullet's beam ``i`` fits the analytic boxes within 1 mm: its hit point (if any) lies
+    within 1 mm of a box's surface, and up to it the ray enters no box by more than 1 mm. This is how
+    two ranges far apart still agree: a ray that grazes a face hits it a few centimetres sooner or
+    later for a sub-millimetre difference across it."""
+    L = w.lidar
+    a = w.yaw + w.beam_angles[i]
+    end = pybullet if math.isfinite(pybullet) else L.range_max
+    start = analytic if math.isfinite(analytic) else end
+    def sd(t):
+        return _circle_boxes(w.x + t * math.cos(a), w.y + t * math.sin(a), 0.0, w._geo)
+
+    if math.isfinite(pybullet) and np.abs(sd(pybullet)).min() > MM:
+        return False
+    return all(-sd(t).min() <= MM for t in np.arange(min(start, end), end, 2 * MM))
+
+
+def test_analytic_lidar_within_a_millimetre_of_pybullet_on_10000_scans():
+    rng = np.random.default_rng(0)
+    scans = beams = grazing = 0
+    bad = []
+    for sc in worlds():
+        w = World(sc)
+        for _ in random_poses(w, 10_000 // 12 + 1, rng):
+            a, b = w.analytic_ranges(), w.ranges()
+            both = np.isfinite(a) & np.isfinite(b)
+            same = (np.isinf(a) & np.isinf(b)) | (both & (np.abs(np.where(both, a, 0.0) - np.where(both, b, 0.0)) <= MM))
+            for i in np.flatnonzero(~same):
+                grazing += 1
+                if not within_a_millimetre(w, i, float(a[i]), float(b[i])):
+                    bad.append((sc.name, w.x, w.y, w.yaw, int(i), float(a[i]), float(b[i])))
+            scans += 1
+            beams += a.size
+        w.close()
+    assert scans >= 10_000
+    assert not bad, f"{len(bad)} of {beams} beams off by more than 1 mm, e.g. {bad[:3]}"
+    assert grazing < beams * 2e-3       # the grazing beams are rare
