@@ -140,7 +140,8 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
             deadline = time.monotonic() + budget
             while done < n * len(scs):
                 if time.monotonic() > deadline:
-                    raise EvalError(f"run {done} of {scen_arg} with {planner} took over {budget:.0f} s of wall time")
+                    raise EvalError(f"run {done} ({scs[done % len(scs)].name}) with {planner} took over {budget:.0f} s "
+                                    f"of wall time")
                 _check(kids)
                 item = episodes.get(timeout=0.5)
                 if item is None:
@@ -418,7 +419,8 @@ def run_suite(args, logs: Path | None) -> int:
     family_of = {path.stem: fam for fam, path in worlds}
     shortest = {path.stem: shortest_way(path) for _, path in worlds}
     walls = {path.stem: load_scenario(path).walls for _, path in worlds}
-    config = {"suite": suite.name, "split": args.split, "families": list(suite.families), "runs": runs,
+    families = [f for f in suite.families if any(fam == f for fam, _ in worlds)]
+    config = {"suite": suite.name, "split": args.split, "families": families, "runs": runs,
               "seed": args.seed, "profile": args.profile, "replan": args.replan, "planners": list(planners)}
     # the worlds in sims of at most SIM_WORLDS each, the same for every planner: the same run seeds per world
     chunks = [worlds[i:i + SIM_WORLDS] for i in range(0, len(worlds), SIM_WORLDS)]
@@ -453,7 +455,6 @@ def run_suite(args, logs: Path | None) -> int:
         bar.close()
         kids.stop_all()
     wall = time.monotonic() - t0
-    families = [f for f in suite.families if any(fam == f for fam, _ in worlds)]
     rows = []
     for planner in planners:
         rows.append(row(planner, "all", results[planner]))
