@@ -1,4 +1,4 @@
-"""The lidar: beams culled by bounding circles give PyBullet's own scan bit for bit, and the analytic
+"""The lidar: beams culled by the angle each body spans give PyBullet's own scan bit for bit, and the analytic
 lidar agrees with PyBullet's rayTestBatch (the referee) within a millimetre on 10,000 random scans,
 in the paper's worlds and in clutter of 250 boxes."""
 

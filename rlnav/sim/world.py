@@ -6,9 +6,9 @@ for the motors; PyBullet holds every body and decides contact (``getClosestPoint
 cylinder against each box and wall) and casts the lidar (``rayTestBatch``). The boxes move by their
 closed-form law (docs/scenarios.md), so the same seed gives the same run whatever the clock.
 
-Many bodies stay cheap: every body is a box standing on the floor, so a bounding circle per body tells
-which beams can hit anything (only those are cast) and which bodies can touch the robot (only those
-are asked); PyBullet's answer for each beam and body it is asked about is the same as without the cull.
+Many bodies stay cheap: every body is a box standing on the floor, so the angle a body spans tells
+which beams can hit anything (only those are cast), and its distance which bodies can touch the robot
+(only those are asked); PyBullet's answer for each beam and body it is asked about is the same as without the cull.
 One PyBullet client serves any number of scenarios (``load``), and a new run of the same scenario
 moves the bodies it has instead of making new ones. ``box_ranges`` casts the same scan in closed form
 (the training environment's lidar), equal to ``rayTestBatch`` within a millimetre (tests/test_lidar.py).
@@ -201,7 +201,6 @@ class World:
         # every body's box as columns (cx, cy, hx, hy, cos, sin): the obstacles', then the walls'
         self._geo = np.vstack([np.array([_columns(o.size, o.start) for o in obstacles]).reshape(-1, 6),
                                self._wall_geo])
-        self._reach = np.hypot(self._geo[:, 2], self._geo[:, 3])       # bounding circles' radii
         lo, hi = self.perturb.limit_scale
         if (lo, hi) != (1.0, 1.0):
             k = float(self.rng.uniform(lo, hi))
@@ -326,7 +325,7 @@ class World:
 
     def ranges(self) -> np.ndarray:
         """One lidar sweep: PyBullet's rayTestBatch from the lidar's height, cast only for the beams
-        that pass within some body's bounding circle (the others hit nothing)."""
+        that can meet some body (the others hit nothing)."""
         L = self.lidar
         if self._clearance() + self.profile.radius > L.range_max + 1e-6:
             # nothing lies within range, so no ray can hit (saves the batch)
@@ -355,18 +354,22 @@ class World:
     def _sectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The bodies a beam can meet and the beams each can: body ``i`` of ``near`` can be met by
         the beams ``lo[i]`` to ``lo[i] + width[i] - 1`` (mod the beam count), those within the angle
-        its bounding circle subtends widened by a beam either side; every beam where the circle holds
-        the lidar."""
+        its corners span (the box grown by a millimetre) widened by a beam either side; every beam
+        where the box holds the lidar."""
         L, n = self.lidar, self.lidar.beams
-        px, py = self._geo[:, 0] - self.x, self._geo[:, 1] - self.y
-        d, reach = np.hypot(px, py), self._reach + 1e-3
-        near = np.flatnonzero(d - reach <= L.range_max)
-        d, reach, px, py = d[near], reach[near], px[near], py[near]
-        half = np.arcsin(np.minimum(reach / np.maximum(d, 1e-9), 1.0))
-        centre = np.arctan2(py, px) - self.yaw - self.beam_angles[0]
-        lo = (np.floor((centre - half) / self.angle_increment).astype(int) - 1) % n
-        width = np.ceil(2.0 * half / self.angle_increment).astype(int) + 3
-        width[(d <= reach) | (width > n)] = n
+        near = np.flatnonzero(_circle_boxes(self.x, self.y, 0.0, self._geo) <= L.range_max + 1e-3)
+        cx, cy, hx, hy, c, s = self._geo[near].T
+        hx, hy = hx + 1e-3, hy + 1e-3
+        px, py = cx - self.x, cy - self.y
+        centre = np.arctan2(py, px)
+        corners = [(px + c * u - s * v, py + s * u + c * v) for u, v in ((hx, hy), (hx, -hy), (-hx, hy), (-hx, -hy))]
+        rel = np.array([np.arctan2(y, x) - centre for x, y in corners])
+        rel = (rel + np.pi) % (2.0 * np.pi) - np.pi                   # each corner's angle from the centre's
+        start = centre + rel.min(axis=0) - self.yaw - self.beam_angles[0]
+        lo = (np.floor(start / self.angle_increment).astype(int) - 1) % n
+        width = np.ceil(np.ptp(rel, axis=0) / self.angle_increment).astype(int) + 3
+        holds = (np.abs(c * px + s * py) <= hx) & (np.abs(-s * px + c * py) <= hy)
+        width[holds | (width > n)] = n
         return near, lo, width
 
     def _beams_near(self) -> np.ndarray:
