@@ -129,3 +129,25 @@ def test_global_planners_space_waypoints_and_avoid_walls():
     assert np.all(np.abs(near[:, 1]) > 2.0)  # went around the wall's end
     free = global_planner.plan("navfn", sc.bounds, [], [(0, 0), (3, 1)], inflation=0.105)
     assert np.allclose(free, global_planner.straight([(0, 0), (3, 1)]))
+
+
+def test_one_world_loads_scenarios_in_turn_as_fresh_worlds_would():
+    from rlnav.scenario import load_scenario
+
+    def drive(w, seed):
+        w.reset(seed)
+        out = []
+        for k in range(60):
+            w.step(1.0, 0.3 * math.sin(k / 5))
+            out.append((w.x, w.y, w.clearance, w.outcome, w.ranges().tobytes()))
+        return out
+
+    a, b = load_scenario("scn3"), load_scenario("train_stage2")
+    fresh = [drive(World(sc), seed) for sc, seed in ((a, 0), (b, 1), (a, 2))]
+    w = World(a)
+    loaded = []
+    for sc, seed in ((a, 0), (b, 1), (a, 2)):
+        if w.scenario is not sc:
+            w.load(sc)
+        loaded.append(drive(w, seed))
+    assert loaded == fresh
