@@ -21,8 +21,9 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 SYSTEM_PYTHON = os.environ.get("RLNAV_ROS_PYTHON", "/usr/bin/python3")
-# What the bridge (and the rospy stand-in robot, which runs the PyBullet world) import.
-PACKAGES = ("eclipse-zenoh", "msgpack", "numpy", "pyyaml", "pybullet")
+# What the bridge (and the rospy stand-in robot, which runs the PyBullet world) import; the protocol
+# module's records need pydantic, the metrics shapely.
+PACKAGES = ("eclipse-zenoh", "msgpack", "numpy", "pyyaml", "pybullet", "pydantic", "shapely")
 # The parsed options of `rlnav bridge ros1`, as JSON, for the node re-executed under .venv-ros.
 ARGS_ENV = "RLNAV_BRIDGE_ARGS"
 
