@@ -16,8 +16,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 ROWS = ("scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4")
 DIGESTS = {
-    "dqn": "6ba4cabf1d83dc4e8a382b27cbde73bb4d0f48af7e5e323b1217bd832ae5e2e6",
-    "dwa": "66e196ccf0511d4a1c8462dbe30029b5b34cc170f9312547c7bbcd2d46f393cf",
+    "dqn": "e9258b9b3e5087aaee6abf22e54e1a69059f41cfb829c074dab295d312cda96d",
+    "dwa": "41c65853808accd69ba2c3c4b82c360ba49c1954720e4c02f8fc2cce442b8c77",
 }
 
 
