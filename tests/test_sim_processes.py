@@ -30,8 +30,9 @@ def test_scripted_client_drives_scn1c_through_zenoh_lockstep(router, procs):
         episodes = bus.inbox(keys.episode, maxsize=16, keep_latest=False)
         plans = bus.inbox(keys.plan, maxsize=4)
         procs.start("sim", "--scenario", "scn1c", "--lockstep", "--runs", "1", "--connect", router)
-        wp, outcome, n, odom, stamps = 0, None, 0, None, []
+        wp, outcome, n, odom, stamps, sent = 0, None, 0, None, [], None
         end = time.time() + 90
+        waited = 0
         while outcome is None and time.time() < end:
             for _, payload in odoms.drain():
                 odom = m.decode_odom(payload)
@@ -40,18 +41,24 @@ def test_scripted_client_drives_scn1c_through_zenoh_lockstep(router, procs):
                 e = m.decode_episode(payload)
                 if e.event == "outcome":
                     outcome, record = e.outcome, e.extra["record"]
-            if item is None and not stamps:
-                item = next(iter(bus.get_latest(keys.scan)), None)     # its first scan came before us
+            waited = 0 if item is not None else waited + 1
+            if waited >= 5 or (item is None and not stamps):
+                # a late join or a lost sample: ask; a state still the one answered lost our command
+                item = next(iter(bus.get_latest(keys.scan)), None)
                 odom = next((m.decode_odom(p) for _, p in bus.get_latest(keys.odom)), odom)
+                waited = 0
+                if item is not None and sent is not None and m.decode_scan(item[1]).stamp == stamps[-1]:
+                    bus.put(keys.cmd_vel, sent)
             if item is None or odom is None:
                 continue
             scan = m.decode_scan(item[1])
             if stamps and scan.stamp == stamps[-1]:
-                continue                                        # answered already (got twice)
+                continue                                        # answered already
             stamps.append(scan.stamp)
             cmd, wp = follow(odom, wp)
             cmd.stamp = scan.stamp
-            bus.put(keys.cmd_vel, m.encode_twist(cmd))
+            sent = m.encode_twist(cmd)
+            bus.put(keys.cmd_vel, sent)
             n += 1
         assert outcome == "reached", (outcome, n, odom)
         plan = m.decode_path(plans.get(timeout=2)[1])
