@@ -66,8 +66,9 @@ def run(args) -> int:
             sim.append("--lockstep")
         sup.start("sim", rlnav_argv(*sim))
         if _have("services.planner.service"):
-            pargs = ["planner", "--planner", args.planner or args.agent, "--robot", "robot0", *conn]
-            if model:
+            planner = args.planner or args.agent
+            pargs = ["planner", "--planner", planner, "--robot", "robot0", *conn]
+            if model and planner == "dqn":        # the shipped model is a DQN's: no other plugin takes it
                 pargs += ["--model", model]
             if args.lockstep_robot:
                 pargs.append("--lockstep")
