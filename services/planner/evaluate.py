@@ -109,6 +109,8 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
         raise EvalError(f"two scenarios share a name in {names}: their runs could not be told apart")
     if planner not in PLUGINS:
         raise EvalError(f"unknown planner {planner!r}; known: {', '.join(PLUGINS)}")
+    if model and planner not in LEARNED:
+        raise EvalError(f"{planner} takes no model (--model is for {', '.join(LEARNED)})")
     if runs is None and len({sc.runs for sc in scs}) > 1:
         raise EvalError("the scenarios ask for different numbers of runs: give --runs")
     n = int(runs if runs is not None else scs[0].runs)
@@ -168,7 +170,7 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
             for sc in scs:
                 recs = records[sc.name]
                 result = {"scenario": sc.name, "scenario_file": scenario_label(sc.path), "planner": planner,
-                          "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in ("dqn", "qlearning") else None),
+                          "model": str(model) if model else (f"models/{planner}_default.rlnav" if planner in LEARNED else None),
                           "seed": seed, "replan": replan, "profile": profile,
                           "runs": sorted(recs, key=lambda r: r["run"]), "summary": summarise(recs)}
                 bus.put(EVAL_RESULTS, eval_payload(result), reliable=True)
@@ -352,8 +354,8 @@ def run_paper(args, logs) -> int:
     try:
         ep = start_router(kids)
         for planner in planners:
-            model = args.model if planner in ("dqn", "qlearning") and args.model else None
-            if planner in ("dqn", "qlearning") and model is None and not (REPO / "models" / f"{planner}_default.rlnav").exists():
+            model = args.model if planner in LEARNED and args.model else None
+            if planner in LEARNED and model is None and not (REPO / "models" / f"{planner}_default.rlnav").exists():
                 missing.append(planner)
                 print(f"rlnav eval --paper: skipping {planner}: no models/{planner}_default.rlnav", flush=True)
                 continue
