@@ -83,8 +83,9 @@ class PlannerNode:
             self.bus.count_drop(key, e)
             return None
 
-    def poll(self, first_scan=None) -> None:
-        """Take in everything queued: runs, then plans, goals, odom and scans."""
+    def poll(self, odom=None, scan=None) -> None:
+        """Take in everything queued (``odom``, ``scan``: an item already taken from their inbox): runs,
+        then plans, goals, odom and scans."""
         b = self.boxes
         for key, payload in b["estop"].drain():
             m = self._decode(key, payload, msg.unpack)
@@ -112,9 +113,9 @@ class PlannerNode:
             if g is not None:
                 position = None if self.odom is None else (self.odom.x, self.odom.y)
                 self._guarded(key, lambda: self.goals.take_goal((g.x, g.y), g.stamp, position))
-        for item in b["odom"].drain():
+        for item in ([odom] if odom else []) + b["odom"].drain():
             self.take_odom(*item)
-        for item in ([first_scan] if first_scan else []) + b["scan"].drain():
+        for item in ([scan] if scan else []) + b["scan"].drain():
             self.take_scan(*item)
         if not self.lockstep:
             with self.cv:
@@ -175,6 +176,13 @@ class PlannerNode:
             print(f"[rlnav] planner: no_plan: {g.no_plan}", flush=True)
             self.bus.put(self.keys.goal_status, msg.pack({"status": "no_plan", "reason": g.no_plan}), reliable=True)
         return g.no_plan is not None
+
+    def awaited(self) -> str:
+        """Lockstep: the inbox to wait on: odom while the scan held lacks its odom (the two may arrive
+        in either order), else scan."""
+        o, s = self.odom, self.scan
+        held = s is not None and (self.answered is None or self.answered[0] != s.stamp)
+        return "odom" if held and (o is None or o.stamp != s.stamp) else "scan"
 
     def answer(self) -> bool:
         """Lockstep: answer the state held if it is new and whole, and its run's plan is known."""
@@ -261,7 +269,8 @@ class PlannerNode:
         self.ask_latest()                                    # we may be the one joining late
         waited_from = time.monotonic()
         while not stop.is_set():
-            self.poll(self.boxes["scan"].get(timeout=0.02))
+            kind = self.awaited()
+            self.poll(**{kind: self.boxes[kind].get(timeout=0.02)})
             if self.answer():
                 waited_from = time.monotonic()
             elif time.monotonic() - waited_from >= LOCKSTEP_ASK_S:
