@@ -138,9 +138,13 @@ def _string_pull(occ, cells):
     return out
 
 
-def navfn(bounds, walls: list[Wall], points, inflation: float) -> np.ndarray:
-    grid = GridMap(bounds, walls, inflation)
+def plan_on_grid(grid: GridMap, points) -> np.ndarray:
+    """A* on ``grid`` from the first point through the others, string-pulled and resampled."""
     return _chain(points, lambda a, b: astar(grid, a, b))
+
+
+def navfn(bounds, walls: list[Wall], points, inflation: float) -> np.ndarray:
+    return plan_on_grid(GridMap(bounds, walls, inflation), points)
 
 
 def plan(kind: str, bounds, walls, points, inflation: float) -> np.ndarray:

@@ -54,7 +54,7 @@ def plan_on_costmap(costmap: Costmap, start, goals) -> np.ndarray:
     ci, cj = grid.cell(start[:2])
     r = int(math.ceil(costmap.inflation / res))
     grid.occ[max(ci - r, 0):ci + r + 1, max(cj - r, 0):cj + r + 1] = False
-    return global_planner._chain(list(pts), lambda a, b: global_planner.astar(grid, a, b))
+    return global_planner.plan_on_grid(grid, list(pts))
 
 
 def _points(v, what: str, limit: int) -> list[tuple[float, float]]:
