@@ -5,6 +5,11 @@ the paper). Both return waypoints 0.2 m apart (paper, Sect. 4).
 - ``navfn``: A* on an 8-connected occupancy grid of the walls inflated by the robot radius, then
   string-pulled (line-of-sight shortcuts, as navfn's gradient descent smooths its potential) and
   resampled. With no walls in the way it gives the straight line, like navfn in the paper's empty world.
+  Near walls it keeps its distance, as navfn does on Nav2's inflation layer: a step costs more the
+  less clearance its cell has beyond the robot's radius (up to :data:`CLEARANCE` m), and a shortcut
+  may not come closer to a wall than the A* path it replaces did. So a path runs down the middle of a
+  door or a corridor and rounds a corner at a distance, rather than grazing the jambs: what a local
+  planner following it needs.
 """
 
 from __future__ import annotations
@@ -19,6 +24,9 @@ from rlnav.scenario import Wall
 
 SPACING = 0.2       # m between waypoints (paper, Sect. 4)
 RESOLUTION = 0.05   # m per grid cell (navfn/costmap default)
+CLEARANCE = 0.3     # m beyond the robot's radius within which a cell costs more (Nav2's inflation radius
+                    # 0.55 m less the Burger's 0.105 m and a margin)
+CLEARANCE_COST = 3.0  # a step on the inflation's edge costs this much more than one in the open
 
 
 class NoPathError(RuntimeError):
@@ -64,41 +72,57 @@ class GridMap:
     def point(self, c) -> np.ndarray:
         return self.origin + (np.asarray(c, dtype=float) + 0.5) * self.res
 
-    def free_line(self, a, b) -> bool:
-        n = int(max(abs(b[0] - a[0]), abs(b[1] - a[1]))) + 1
-        ii = np.rint(np.linspace(a[0], b[0], n + 1)).astype(int)
-        jj = np.rint(np.linspace(a[1], b[1], n + 1)).astype(int)
-        return not self.occ[ii, jj].any()
+
+def proximity(occ: np.ndarray, res: float, clearance: float) -> np.ndarray:
+    """Per cell, how close it is to ``occ`` within ``clearance`` m: 1 next to it, 0 at ``clearance`` or
+    farther (squared, so the cost falls off as Nav2's does); the grid's distance counted in 8-connected
+    rings, within a cell of the true one."""
+    n = int(math.ceil(clearance / res))
+    near = np.zeros(occ.shape)
+    reached = occ.copy()
+    for k in range(1, n + 1):
+        p = np.pad(reached, 1)
+        grown = p[1:-1, 1:-1] | p[:-2, 1:-1] | p[2:, 1:-1] | p[1:-1, :-2] | p[1:-1, 2:] \
+            | p[:-2, :-2] | p[:-2, 2:] | p[2:, :-2] | p[2:, 2:]
+        near[grown & ~reached] = (1.0 - (k - 1) / n) ** 2
+        reached = grown
+    return near
 
 
-def astar(grid: GridMap, start, goal) -> np.ndarray:
+def astar(grid: GridMap, start, goal, clearance: float = CLEARANCE) -> np.ndarray:
+    """Cells' centres from ``start`` to ``goal`` (which stay exact); ``clearance`` 0: the shortest way."""
     s, g = grid.cell(start), grid.cell(goal)
     if grid.occ[g]:
         raise NoPathError(f"goal {tuple(np.round(goal, 2))} lies inside a wall")
     occ = grid.occ.copy()
     occ[s] = False  # a start touching the inflation must still be able to leave
-    if grid.free_line(s, g) or (not occ[s] and _line_free(occ, s, g)):
+    near = proximity(grid.occ, grid.res, clearance)
+    if _line_ok(occ, near, s, g, 0.0):
         cells = [s, g]
     else:
-        cells = _search(occ, s, g)
-        cells = _string_pull(occ, cells)
+        cells = _search(occ, near, s, g)
+        cells = _string_pull(occ, near, cells)
     pts = [grid.point(c) for c in cells]
     pts[0], pts[-1] = np.asarray(start, float), np.asarray(goal, float)
     return np.array(pts)
 
 
-def _line_free(occ, a, b) -> bool:
+def _line(a, b) -> tuple[np.ndarray, np.ndarray]:
     n = int(max(abs(b[0] - a[0]), abs(b[1] - a[1]))) + 1
-    ii = np.rint(np.linspace(a[0], b[0], n + 1)).astype(int)
-    jj = np.rint(np.linspace(a[1], b[1], n + 1)).astype(int)
-    return not occ[ii, jj].any()
+    return np.rint(np.linspace(a[0], b[0], n + 1)).astype(int), np.rint(np.linspace(a[1], b[1], n + 1)).astype(int)
+
+
+def _line_ok(occ, near, a, b, limit: float) -> bool:
+    """The straight line from cell ``a`` to ``b`` is free and nowhere nearer a wall than ``limit``."""
+    ii, jj = _line(a, b)
+    return not occ[ii, jj].any() and not (near[ii, jj] > limit + 1e-12).any()
 
 
 _MOVES = [(1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0),
           (1, 1, math.sqrt(2)), (1, -1, math.sqrt(2)), (-1, 1, math.sqrt(2)), (-1, -1, math.sqrt(2))]
 
 
-def _search(occ, s, g):
+def _search(occ, near, s, g):
     nx, ny = occ.shape
     h = lambda c: math.hypot(c[0] - g[0], c[1] - g[1])
     best = {s: 0.0}
@@ -118,7 +142,7 @@ def _search(occ, s, g):
             n = (c[0] + dx, c[1] + dy)
             if not (0 <= n[0] < nx and 0 <= n[1] < ny) or occ[n]:
                 continue
-            nc = cost + w
+            nc = cost + w * (1.0 + CLEARANCE_COST * near[n])
             if nc < best.get(n, math.inf):
                 best[n] = nc
                 parent[n] = c
@@ -126,12 +150,15 @@ def _search(occ, s, g):
     raise NoPathError("no path between start and goal on the map")
 
 
-def _string_pull(occ, cells):
+def _string_pull(occ, near, cells):
+    """Line-of-sight shortcuts of the A* cells, each no nearer a wall than the cells it replaces."""
+    c = np.asarray(cells)
+    along = near[c[:, 0], c[:, 1]]
     out = [cells[0]]
     i = 0
     while i < len(cells) - 1:
         j = len(cells) - 1
-        while j > i + 1 and not _line_free(occ, cells[i], cells[j]):
+        while j > i + 1 and not _line_ok(occ, near, cells[i], cells[j], float(along[i:j + 1].max())):
             j -= 1
         out.append(cells[j])
         i = j

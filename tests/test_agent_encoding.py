@@ -159,3 +159,27 @@ def test_encoding_config_round_trip():
     assert EncodingConfig.from_dict(c.to_dict()) == c
     with pytest.raises(ValueError, match="unknown"):
         EncodingConfig.from_dict({"nope": 1})
+
+
+def test_path_points_are_the_path_ahead_in_the_robot_frame():
+    # an L: east to (1, 0), then north; the robot at (0.2, 0) faces north (yaw pi/2)
+    enc = Encoder(EncodingConfig(path_points=4, path_spacing=0.5, quantise=False))
+    enc.reset(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
+    s = enc.encode((0.2, 0.0, math.pi / 2), None, scan(np.full(360, np.inf)))
+    assert enc.cfg.dim == 22 and enc.cfg.names()[-2:] == ["path_x_3", "path_y_3"] and enc.scale.shape == (22,)
+    pts = s[14:].reshape(4, 2)
+    # along the path from s = 0.2: (0.7, 0), (1, 0.2), (1, 0.7), then the end (1, 1) repeats; the robot's
+    # frame has x north and y west, so a point east of the robot is on its right (y < 0)
+    world = np.array([[0.7, 0.0], [1.0, 0.2], [1.0, 0.7], [1.0, 1.0]])
+    want = np.stack([world[:, 1] - 0.0, -(world[:, 0] - 0.2)], axis=1)
+    assert pts == pytest.approx(want, abs=1e-6)
+
+
+def test_a_replan_keeps_the_goals_reached_and_the_motion_memory():
+    enc = Encoder(EncodingConfig(motion_features=True), dt=0.1)
+    enc.reset(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), goals=[(1.0, 0.0), (2.0, 0.0)])
+    enc.encode((1.0, 0.0, 0.0), (0.0, 0.0), scan(np.full(360, 2.0)))
+    assert enc.goal_index == 1
+    enc.replace_plan(np.array([[1.0, 0.0], [1.5, 0.5], [2.0, 0.0]]))
+    s = enc.encode((1.0, 0.0, 0.0), (0.0, 0.0), scan(np.full(360, 1.9)))
+    assert enc.goal_index == 1 and s[14] == pytest.approx(-1.0)      # 0.1 m in 0.1 s: closing at 1 m/s

@@ -108,3 +108,37 @@ def test_a_mixed_stage_takes_its_scenarios_in_turn_by_seed():
     core.reset(11)
     assert core.scenario.name == "train_stage2"
     core.close()
+
+
+def test_a_family_stage_drives_one_generated_world_per_run_of_it():
+    core = NavCore(EnvConfig(scenario="corridor:val,train_near"))
+    core.reset(0)
+    assert core.scenario.name == "corridor-10000"
+    core.reset(1)
+    assert core.scenario.name == "train_near"
+    core.reset(4)                                   # the family's third run: its third world
+    assert core.scenario.name == "corridor-10002"
+    core.close()
+
+
+@pytest.mark.parametrize("stage, why", [("kitchen:train", "unknown family"), ("rooms:dev", "unknown split"),
+                                        ("pillars:train", "test split only")])
+def test_a_bad_family_stage_says_why(stage, why):
+    with pytest.raises(ValueError, match=why):
+        NavCore(EnvConfig(scenario=stage))
+
+
+def test_the_env_replans_around_clutter_that_is_not_in_the_map():
+    # BARN's setting: the cells are seen by the lidar only, the world's plan runs straight through them
+    core = NavCore(EnvConfig(scenario="barn_unmapped:val", replan=True))
+    core.reset(0)
+    straight = core.world.plan.copy()
+    replans = 0
+    for _ in range(60):                              # towards the field, until the cells are near
+        core.step_velocity(0.3, 0.0)
+        replans += core.replanned
+    assert replans >= 1 and not np.array_equal(core.encoder.plan, straight)
+    # progress is measured along the plan followed
+    f = core.encoder.features(core.pose, core.scan)
+    assert core._progress == pytest.approx(f.progress, abs=1e-9)
+    core.close()

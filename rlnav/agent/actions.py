@@ -2,7 +2,8 @@
 
 The paper's three (Sect. 3): forward at 1.0 m/s; turn right slowly, 0.3 m/s at -0.5 rad/s; turn left
 slowly, 0.3 m/s at +0.5 rad/s. ``fine`` is its future work ("a subspace of each action ... with a
-certain resolution", Sect. 6): three speeds times five turn rates.
+certain resolution", Sect. 6): three speeds times five turn rates. ``nav`` is the set for walls and
+clutter: four speeds (turning in place among them) times five turn rates, up to 1.5 rad/s.
 
 Scaling: an action set is written for a *reference* top speed and turn rate (the largest |v| and |w|
 in the set). On a robot whose profile cannot reach them (a real TurtleBot3 Burger: 0.22 m/s), every
@@ -24,6 +25,9 @@ ACTION_SETS: dict[str, tuple[tuple[float, float], ...]] = {
     "paper": ((1.0, 0.0), (0.3, -0.5), (0.3, 0.5)),
     # 3 speeds x 5 turn rates (paper's future work, Sect. 6)
     "fine": tuple((v, w) for v in (0.3, 0.65, 1.0) for w in (-1.0, -0.5, 0.0, 0.5, 1.0)),
+    # among walls: turning in place (a dead end, a door beside the robot), a crawl through a gap, and
+    # turn rates to take a corridor's corner at speed; standing still is left to the safety layer
+    "nav": tuple((v, w) for v in (0.0, 0.25, 0.5, 1.0) for w in (-1.5, -0.75, 0.0, 0.75, 1.5) if (v, w) != (0.0, 0.0)),
 }
 
 

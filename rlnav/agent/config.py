@@ -145,6 +145,9 @@ class Evaluation(Section):
     deviation from the path breaks (Table 3's area per metre; 0: only equal successes tie)"""
     eval_seed: int = 1_000_000
     """first scenario seed of the evaluation runs (the same runs for every evaluation)"""
+    stage: str = ""
+    """the stage evaluated (empty: the curriculum's last); families' validation worlds
+    (``corridor:val,rooms:val``) choose the model on worlds it never trained on"""
 
 
 @dataclass(frozen=True)
@@ -190,6 +193,9 @@ class TrainConfig:
     """action set: paper (3 actions, Sect. 3) | fine (3 speeds x 5 turn rates, Sect. 6 future work)"""
     profile: str = field(default="burger_sim", metadata={"choices": tuple(PROFILES)})
     """robot profile trained on (rlnav/profile.py)"""
+    replan: bool = False
+    """replan the path on a rolling costmap of the lidar while training and evaluating, as the planner
+    replans by default (clutter that is not in the map)"""
     algorithm: Algorithm = field(default_factory=Algorithm)
     replay: Replay = field(default_factory=Replay)
     exploration: Exploration = field(default_factory=Exploration)

@@ -29,6 +29,11 @@ Optional extras (the paper's future work and its scenario-1a failure, all off in
   closest point (rad), after the motion features; unquantised they resolve what the unsigned distance
   and the lookahead angle leave open (which side of the path the robot is on, and how steeply it is
   closing on it), which a smooth merge back onto the path needs.
+- ``path_points``: the global path ahead as that many points ``path_spacing`` metres apart along it
+  past the closest point (the path's end repeats), each as (x, y) in the robot's frame (x ahead, y
+  left), after the path features. One lookahead angle says where the path goes 1 m on; the points say
+  how it bends on the way (a corridor's turn, a door in a wall), which a robot among walls must follow
+  closely rather than cut.
 
 The encoder is numpy only (a robot runs it without torch). :meth:`Encoder.encode` returns the
 physical, quantised values (radians, metres, m/s); networks multiply them by :attr:`Encoder.scale`
@@ -76,6 +81,8 @@ class EncodingConfig:
     goal_features: bool = False          # + goal distance and bearing
     motion_features: bool = False        # + per-sector obstacle radial speed
     path_features: bool = False          # + signed path offset and heading relative to the path
+    path_points: int = 0                 # + this many points of the path ahead, in the robot's frame
+    path_spacing: float = 0.3            # m between two path points along the path
     goal_distance_max: float = 10.0      # m, clip of the goal distance feature
     motion_resolution: float = 0.1       # m/s
     motion_max: float = 1.0              # m/s, clip of the motion feature
@@ -83,7 +90,7 @@ class EncodingConfig:
     @property
     def dim(self) -> int:
         return 2 + self.sectors + (2 if self.goal_features else 0) + (self.sectors if self.motion_features else 0) \
-            + (2 if self.path_features else 0)
+            + (2 if self.path_features else 0) + 2 * self.path_points
 
     def names(self) -> list[str]:
         n = ["angle", "path_distance"] + [f"sector_{k}" for k in range(self.sectors)]
@@ -93,6 +100,8 @@ class EncodingConfig:
             n += [f"motion_{k}" for k in range(self.sectors)]
         if self.path_features:
             n += ["path_offset", "path_heading"]
+        for k in range(self.path_points):
+            n += [f"path_x_{k}", f"path_y_{k}"]
         return n
 
     def to_dict(self) -> dict:
@@ -160,6 +169,7 @@ class Features:
     path_length: float           # m
     path_offset: float = 0.0     # m, signed path_distance: + when the robot is left of the path
     path_heading: float = 0.0    # rad, heading minus the path's direction at the closest point
+    path_ahead: np.ndarray | None = None   # (path_points, 2) m, the path ahead in the robot's frame
 
 
 class Encoder:
@@ -177,6 +187,7 @@ class Encoder:
             scale += [1.0 / c.motion_max] * c.sectors
         if c.path_features:
             scale += [1.0 / c.max_path_distance, 1.0 / math.pi]
+        scale += [1.0 / max(c.path_points * c.path_spacing, 1e-9)] * (2 * c.path_points)
         self.scale = np.asarray(scale, dtype=np.float32)
         self._sector_cache: tuple | None = None
         self.plan = np.zeros((1, 2))
@@ -188,6 +199,17 @@ class Encoder:
 
     def reset(self, plan, goals=None, goal_tolerance: float = 0.2) -> None:
         """A new global plan ((N, 2) waypoints) and its goals (default: the plan's last point)."""
+        self._set_plan(plan)
+        self.goals = [tuple(map(float, g)) for g in goals] if goals is not None and len(goals) else [tuple(self.plan[-1])]
+        self.goal_index = 0
+        self.goal_tolerance = goal_tolerance
+        self._prev_sector: np.ndarray | None = None
+
+    def replace_plan(self, plan) -> None:
+        """Another path to the same goals (a replan): the goals reached and the motion memory stay."""
+        self._set_plan(plan)
+
+    def _set_plan(self, plan) -> None:
         p = np.asarray(plan, dtype=np.float64).reshape(-1, 2)
         if len(p) == 0:
             raise ValueError("empty plan")
@@ -199,10 +221,6 @@ class Encoder:
         self._seglen = np.sqrt(self._L2)
         self._L2_div = np.where(self._L2 > 0, self._L2, 1.0)      # a zero-length segment divides by 1
         self._cum = np.concatenate([[0.0], np.cumsum(self._seglen)])
-        self.goals = [tuple(map(float, g)) for g in goals] if goals is not None and len(goals) else [tuple(p[-1])]
-        self.goal_index = 0
-        self.goal_tolerance = goal_tolerance
-        self._prev_sector: np.ndarray | None = None
 
     @property
     def goal(self) -> tuple[float, float]:
@@ -231,6 +249,18 @@ class Encoder:
         bx, by = self._ab[i]
         side = bx * (y - ay) - by * (x - ax)
         return (d if side >= 0 else -d), wrap_angle(yaw - math.atan2(by, bx))
+
+    def _ahead(self, x: float, y: float, yaw: float, s: float) -> np.ndarray:
+        """The path points past arc length ``s`` (see the module docstring), in the robot's frame."""
+        c = self.cfg
+        arc = np.minimum(s + c.path_spacing * np.arange(1, c.path_points + 1), self._cum[-1])
+        if len(self.plan) == 1:
+            px, py = np.full(len(arc), self.plan[0, 0]), np.full(len(arc), self.plan[0, 1])
+        else:
+            px, py = np.interp(arc, self._cum, self.plan[:, 0]), np.interp(arc, self._cum, self.plan[:, 1])
+        dx, dy = px - x, py - y
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        return np.stack([cy * dx + sy * dy, -sy * dx + cy * dy], axis=1)
 
     def _at(self, s: float) -> tuple[float, float]:
         if len(self.plan) == 1:
@@ -285,7 +315,8 @@ class Encoder:
         gb = wrap_angle(math.atan2(gy - y, gx - x) - yaw) if gd > 1e-9 else 0.0
         return Features(angle=angle, path_distance=d, min_range=float(sec.min()), sector_min=sec,
                         goal_distance=gd, goal_bearing=gb, progress=s, path_length=float(self._cum[-1]),
-                        path_offset=off, path_heading=head)
+                        path_offset=off, path_heading=head,
+                        path_ahead=self._ahead(x, y, yaw, s) if c.path_points else None)
 
     def encode(self, pose, vel, scan, features: Features | None = None) -> np.ndarray:
         """The state vector (float32, physical units, quantised unless configured otherwise)."""
@@ -322,6 +353,10 @@ class Encoder:
             off = max(-c.max_path_distance, min(c.max_path_distance, f.path_offset))
             out[i] = math.copysign(quantise_step(abs(off), c.distance_resolution), off) if q else off
             out[i + 1] = quantise_angle(f.path_heading, c.angle_resolution) if q else f.path_heading
+            i += 2
+        if c.path_points:
+            pts = f.path_ahead.reshape(-1)
+            out[i:i + 2 * c.path_points] = np.round(pts / c.distance_resolution) * c.distance_resolution if q else pts
         return out
 
     def key(self, state: np.ndarray) -> bytes:
@@ -342,6 +377,9 @@ class Encoder:
         if c.path_features:
             idx[i] = round(float(state[i]) / c.distance_resolution)
             idx[i + 1] = round(float(state[i + 1]) / c.angle_resolution)
+            i += 2
+        if c.path_points:
+            idx[i:i + 2 * c.path_points] = np.round(state[i:i + 2 * c.path_points] / c.distance_resolution)
         return idx.tobytes()
 
 

@@ -95,6 +95,10 @@ class LearnedPolicy:
     def reset(self, plan, goals=None, goal_tolerance: float = 0.2) -> None:
         self.encoder.reset(plan, goals, goal_tolerance)
 
+    def replace_plan(self, plan) -> None:
+        """Another path to the same goals (a replan)."""
+        self.encoder.replace_plan(plan)
+
     @property
     def goal_index(self) -> int:
         return self.encoder.goal_index

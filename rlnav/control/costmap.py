@@ -14,7 +14,11 @@ import math
 
 import numpy as np
 
+from rlnav import global_planner
+from rlnav.geometry import closest_point_on_path, resample_polyline
 from rlnav.messages import Scan
+
+NO_PLAN_AFTER_S = 5.0         # replans failing this long in a row: the goals cannot be reached
 
 
 def _disk(radius: float, res: float) -> list[tuple[int, int]]:
@@ -44,6 +48,9 @@ class Costmap:
         self.marks = np.zeros((self.n, self.n), dtype=bool)
         self.corner = None                 # cell index (world) of the grid's [0, 0]
         self._disk = _disk(inflation, resolution)
+        # what a plan may not run through: the inflation less a cell, so that a plan that keeps to the
+        # edge of the inflation (as A* around an obstacle does) is not taken for one that hits it
+        self._blocking_disk = _disk(max(inflation - resolution, 0.0), resolution)
         self._steps = np.arange(0.0, raytrace_range, resolution / 2)   # samples along a beam, two a cell
 
     def reset(self) -> None:
@@ -82,16 +89,79 @@ class Costmap:
         self.marks[self._cells(x + t * c[:, None], y + t * s[:, None])] = False
         self.marks[self._cells(x + r[hit] * c[hit], y + r[hit] * s[hit])] = True
 
-    def lethal(self) -> np.ndarray:
+    def lethal(self, disk=None) -> np.ndarray:
         """The marks inflated by the robot's radius (bool, [i, j] = x, y)."""
         out = self.marks.copy()
-        for di, dj in self._disk:
+        for di, dj in self._disk if disk is None else disk:
             if di or dj:
                 out |= _shift(self.marks, di, dj)
         return out
 
     def blocked(self, points) -> bool:
-        """Whether any of ``points`` (world (x, y)) lies in a lethal cell of the window."""
+        """Whether any of ``points`` (world (x, y)) lies within the inflation, less a cell, of a mark."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
         i, j = self._cells(p[:, 0], p[:, 1])
-        return bool(self.lethal()[i, j].any()) if len(i) else False
+        return bool(self.lethal(self._blocking_disk)[i, j].any()) if len(i) else False
+
+
+def plan_on_costmap(costmap: Costmap, start, goals) -> np.ndarray:
+    """A global plan from ``start`` through ``goals`` on the costmap's lethal cells (unknown space, outside
+    its window, is free, as Nav2's with ``track_unknown_space: false``); NoPathError if there is none."""
+    pts = np.vstack([np.asarray(start[:2], float), np.asarray(goals, float).reshape(-1, 2)])
+    res, o = costmap.res, costmap.origin
+    lo = np.minimum(pts.min(axis=0), o) - 1.0
+    hi = np.maximum(pts.max(axis=0), o + costmap.n * res) + 1.0
+    lo = np.floor(lo / res) * res                      # the grid's cells are the costmap's
+    grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], 0.0, resolution=res)
+    i0, j0 = np.rint((o - lo) / res).astype(int)
+    grid.occ[i0:i0 + costmap.n, j0:j0 + costmap.n] = costmap.lethal()
+    # The robot stands in the inflation of what it passes: it must be able to leave it.
+    ci, cj = grid.cell(start[:2])
+    r = int(math.ceil(costmap.inflation / res))
+    grid.occ[max(ci - r, 0):ci + r + 1, max(cj - r, 0):cj + r + 1] = False
+    return global_planner.plan_on_grid(grid, list(pts))
+
+
+class Replanner:
+    """Replanning on a rolling costmap, for the planner's goal handler and the training environment
+    alike (rlnav/control/goals.py says how): each scan is marked; every ``period`` seconds on the clock of
+    ``now``, a plan that runs through a lethal cell ahead of the robot is planned again, from the robot
+    through the goals left."""
+
+    def __init__(self, inflation: float, period: float = 1.0):
+        self.period = period
+        self.costmap = Costmap(inflation)
+        self.reset()
+
+    def reset(self) -> None:
+        self.costmap.reset()
+        self.last = -math.inf
+        self.failing_since: float | None = None   # the first of the replans failing in a row
+        self.no_plan: str | None = None           # why the goals cannot be reached, once they cannot
+
+    def step(self, now: float, pose, scan: Scan, plan: np.ndarray, goals) -> np.ndarray | None:
+        """The new plan, or None to keep ``plan``; replans failing for :data:`NO_PLAN_AFTER_S` set
+        :attr:`no_plan` (and nothing is replanned after)."""
+        if self.no_plan is not None:
+            return None
+        self.costmap.update(pose, scan)
+        if now - self.last < self.period:
+            return None
+        self.last = now
+        # the path on from the robot's closest point, every half cell: a segment between two of the
+        # plan's points can cross an obstacle that neither point touches
+        _, i, _, here = closest_point_on_path(plan, pose[:2])
+        ahead = resample_polyline(np.vstack([here, plan[i + 1:]]), self.costmap.res / 2)
+        ahead = ahead[np.hypot(*(ahead - np.asarray(pose[:2])).T) > 2 * self.costmap.inflation]
+        if not self.costmap.blocked(ahead):
+            self.failing_since = None
+            return None
+        try:
+            new = plan_on_costmap(self.costmap, pose, goals)
+        except global_planner.NoPathError as e:
+            self.failing_since = now if self.failing_since is None else self.failing_since
+            if now - self.failing_since >= NO_PLAN_AFTER_S:
+                self.no_plan = f"no path to goal ({goals[-1][0]:.3g}, {goals[-1][1]:.3g}) for {NO_PLAN_AFTER_S:g} s: {e}"
+            return None
+        self.failing_since = None
+        return new

@@ -31,30 +31,11 @@ import numpy as np
 
 from rlnav import global_planner
 from rlnav.control.core import PlannerCore
-from rlnav.control.costmap import Costmap
+from rlnav.control.costmap import NO_PLAN_AFTER_S, Costmap, Replanner, plan_on_costmap  # noqa: F401
 from rlnav.geometry import closest_point_on_path
 from rlnav.messages import MAX_PATH_POSES, Episode, Scan
 
 MAX_GOAL_DISTANCE_M = 1000.0  # a local planner's plan, not a road trip
-NO_PLAN_AFTER_S = 5.0         # replans failing this long in a row: the goals cannot be reached
-
-
-def plan_on_costmap(costmap: Costmap, start, goals) -> np.ndarray:
-    """A global plan from ``start`` through ``goals`` on the costmap's lethal cells (unknown space, outside
-    its window, is free, as Nav2's with ``track_unknown_space: false``); NoPathError if there is none."""
-    pts = np.vstack([np.asarray(start[:2], float), np.asarray(goals, float).reshape(-1, 2)])
-    res, o = costmap.res, costmap.origin
-    lo = np.minimum(pts.min(axis=0), o) - 1.0
-    hi = np.maximum(pts.max(axis=0), o + costmap.n * res) + 1.0
-    lo = np.floor(lo / res) * res                      # the grid's cells are the costmap's
-    grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], 0.0, resolution=res)
-    i0, j0 = np.rint((o - lo) / res).astype(int)
-    grid.occ[i0:i0 + costmap.n, j0:j0 + costmap.n] = costmap.lethal()
-    # The robot stands in the inflation of what it passes: it must be able to leave it.
-    ci, cj = grid.cell(start[:2])
-    r = int(math.ceil(costmap.inflation / res))
-    grid.occ[max(ci - r, 0):ci + r + 1, max(cj - r, 0):cj + r + 1] = False
-    return global_planner.plan_on_grid(grid, list(pts))
 
 
 def _points(v, what: str, limit: int) -> list[tuple[float, float]]:
@@ -90,15 +71,12 @@ class GoalHandler:
 
     def __init__(self, core: PlannerCore, replan: bool = False, replan_period: float = 1.0):
         self.core = core
-        self.replan, self.replan_period = replan, replan_period
-        self.costmap = Costmap(core.profile.radius)
-        self.no_plan: str | None = None           # why the goals cannot be reached, once they cannot
-        self.failing_since: float | None = None   # the first of the replans failing in a row
+        self.replan = replan
+        self.replanner = Replanner(core.profile.radius, replan_period)
         self.run: RunStart | None = None          # the run followed
         self.pending: dict[int, RunStart] = {}    # lockstep: runs started whose first state is yet to come
         self.followed: np.ndarray | None = None   # the last plan given from outside (not a replan)
         self.goal: tuple[float, float] | None = None   # the last goal message taken
-        self.last_replan = -math.inf
 
     # ------------------------------------------------------------ runs
 
@@ -127,9 +105,7 @@ class GoalHandler:
     def _follow(self, plan: np.ndarray, goals) -> None:
         self.followed, self.goal = plan, None
         self.core.set_plan(plan, goals)
-        # a run replans the same whatever ran before it
-        self.last_replan, self.failing_since, self.no_plan = -math.inf, None, None
-        self.costmap.reset()
+        self.replanner.reset()                     # a run replans the same whatever ran before it
 
     def _older(self, stamp: float) -> bool:
         return self.run is not None and stamp < self.run.stamp
@@ -168,29 +144,21 @@ class GoalHandler:
         self._follow(plan, [goal])
         self.goal = goal
 
+    @property
+    def costmap(self) -> Costmap:
+        return self.replanner.costmap
+
+    @property
+    def no_plan(self) -> str | None:
+        """Why the goals cannot be reached, once they cannot (None until then)."""
+        return self.replanner.no_plan
+
     def maybe_replan(self, now: float, pose, scan: Scan) -> None:
-        """Mark the scan in the costmap; every ``replan_period`` (on the clock of ``now``) plan again,
-        from the robot through the goals left, if the followed plan runs through a lethal cell. Replans
-        failing for :data:`NO_PLAN_AFTER_S` set :attr:`no_plan`."""
+        """The :class:`Replanner`'s step on the core's plan and the goals left; a new plan replaces
+        the core's."""
         c = self.core
-        if not self.replan or c.plan is None or self.no_plan is not None:
+        if not self.replan or c.plan is None:
             return
-        self.costmap.update(pose, scan)
-        if now - self.last_replan < self.replan_period:
-            return
-        self.last_replan = now
-        ahead = c.plan[closest_point_on_path(c.plan, pose[:2])[1] + 1:]
-        ahead = ahead[np.hypot(*(ahead - np.asarray(pose[:2])).T) > 2 * self.costmap.inflation]
-        if not self.costmap.blocked(ahead):
-            self.failing_since = None
-            return
-        goals = c.goals[c.goal_checker.index:]
-        try:
-            plan = plan_on_costmap(self.costmap, pose, goals)
-        except global_planner.NoPathError as e:
-            self.failing_since = now if self.failing_since is None else self.failing_since
-            if now - self.failing_since >= NO_PLAN_AFTER_S:
-                self.no_plan = f"no path to goal ({goals[-1][0]:.3g}, {goals[-1][1]:.3g}) for {NO_PLAN_AFTER_S:g} s: {e}"
-            return
-        self.failing_since = None
-        c.replace_plan(plan)
+        plan = self.replanner.step(now, pose, scan, c.plan, c.goals[c.goal_checker.index:])
+        if plan is not None:
+            c.replace_plan(plan)

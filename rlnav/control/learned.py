@@ -28,8 +28,12 @@ class _LearnedPlanner(LocalPlanner):
         super().configure(profile, params)
 
     def set_plan(self, points, goals) -> None:
+        replan = self.plan is not None and [tuple(map(float, g)) for g in goals] == self.goals
         super().set_plan(points, goals)
-        self.policy.reset(self.plan, self.goals)
+        if replan:          # another path to the same goals: the state's memory (motion) carries on
+            self.policy.replace_plan(self.plan)
+        else:
+            self.policy.reset(self.plan, self.goals)
 
     def reset(self) -> None:
         if self.plan is not None:

@@ -41,24 +41,43 @@ import numpy as np
 from rlnav.agent.actions import ActionSet
 from rlnav.agent.encoding import EncodingConfig, Encoder
 from rlnav.agent.reward import OUTCOME_OF, TIMEOUT, RewardConfig, reward
+from rlnav.control.costmap import Replanner
 from rlnav.messages import Scan
 from rlnav.profile import get_profile
 from rlnav.scenario import Scenario, load_scenario
 from rlnav.sim.run import RunRecorder
 from rlnav.sim.world import LidarConfig, Perturbation, World
+from rlnav.worlds.make import SPLITS, parse_generated, world_scenario
 
 ENV_ID = "rlnav/Navigation-v0"
 STAGE_SEP = ","                      # as the sim lists its scenarios
 
 
-def load_stage(name: str) -> list[Scenario]:
-    """A training stage: one scenario (a file or a shipped name), or a comma list of them
-    (``train_near,train_cross``): run ``seed`` of the stage is run ``seed`` of its scenario number
-    ``seed % n``, so consecutive episodes (and the evaluation's fixed seeds) take them in turn."""
+@dataclass(frozen=True)
+class Generated:
+    """A stage's item ``FAMILY:SPLIT``: the family's worlds on that split (docs/worlds.md), one world
+    per run of the item, in seed order from the split's first."""
+    family: str
+    split: str
+
+    def scenario(self, k: int) -> Scenario:
+        lo, hi = SPLITS[self.split]
+        return world_scenario(self.family, lo + k % (hi - lo))
+
+
+def load_stage(name: str) -> list[Scenario | Generated]:
+    """A training stage: one scenario (a file or a shipped name) or family of worlds (``corridor:train``),
+    or a comma list of them (``train_near,rooms:train``): run ``seed`` of the stage is on its item
+    number ``seed % n``, so consecutive episodes (and the evaluation's fixed seeds) take them in turn;
+    on a family, it is world ``seed // n`` of it."""
     parts = [p.strip() for p in str(name).split(STAGE_SEP) if p.strip()]
     if not parts:
         raise ValueError(f"empty stage {name!r}")
-    return [load_scenario(p) for p in parts]
+    out: list[Scenario | Generated] = []
+    for part in parts:
+        generated = parse_generated(part)
+        out.append(Generated(*generated) if generated else load_scenario(part))
+    return out
 
 
 @dataclass
@@ -73,12 +92,13 @@ class EnvConfig:
     perturbation: Perturbation = field(default_factory=Perturbation)
     dt: float = 0.1
     lidar_model: str = "analytic"
+    replan: bool = False          # replan the path on a rolling costmap of the lidar, as the planner does
 
     def to_dict(self) -> dict:
         return {"scenario": self.scenario, "profile": self.profile, "actions": self.actions,
                 "encoding": self.encoding.to_dict(), "reward": self.reward.to_dict(),
                 "lidar": dataclasses.asdict(self.lidar), "perturbation": dataclasses.asdict(self.perturbation),
-                "dt": self.dt, "lidar_model": self.lidar_model}
+                "dt": self.dt, "lidar_model": self.lidar_model, "replan": self.replan}
 
     @classmethod
     def from_dict(cls, d: dict) -> "EnvConfig":
@@ -132,16 +152,19 @@ class NavCore:
         else:
             self.stage_name, self.stage = cfg.scenario, load_stage(cfg.scenario)
         self._use(0)
+        self.replanner = Replanner(self.profile.radius) if cfg.replan else None
+        self.replanned = False      # whether the last step's state is on a new plan
         self.action_set = ActionSet.named(cfg.actions)
         self.encoder = Encoder(cfg.encoding, dt=cfg.dt)
         self.n_actions = len(self.action_set)
         self.obs_dim = cfg.encoding.dim
         self.seed = 0
 
-    def _use(self, i: int) -> None:
-        """Make the stage's scenario ``i`` the current one: one world loads each in turn, so a stage of
-        hundreds of scenarios holds one PyBullet client, not one per scenario."""
-        self.scenario = self.stage[i]
+    def _use(self, i: int, k: int = 0) -> None:
+        """Make the stage's item ``i`` (world ``k`` of a family) the current scenario: one world loads
+        each in turn, so a stage of hundreds of worlds holds one PyBullet client, not one per world."""
+        item = self.stage[i]
+        self.scenario = item.scenario(k) if isinstance(item, Generated) else item
         if self.world is None:
             cfg = self.cfg
             self.world = World(self.scenario, self.profile, cfg.lidar, dt=cfg.dt, perturbation=cfg.perturbation)
@@ -169,17 +192,27 @@ class NavCore:
         o = self.world.odom()
         self.pose, self.vel = (o.x, o.y, o.yaw), (o.v, o.w)
         self.scan = self._scan()
+        self.replanned = False
+        if self.replanner is not None:
+            e = self.encoder
+            plan = self.replanner.step(self.world.t, self.pose, self.scan, e.plan, e.goals[e.goal_index:])
+            if plan is not None:
+                e.replace_plan(plan)
+                self.replanned = True
         f = self.encoder.features(self.pose, self.scan)
         return self.encoder.encode(self.pose, self.vel, self.scan, f), f
 
     def reset(self, seed: int) -> np.ndarray:
-        self._use(int(seed) % len(self.stage))        # a mixed stage: its scenarios in turn, by seed
+        n = len(self.stage)
+        self._use(int(seed) % n, int(seed) // n)        # a mixed stage: its items in turn, by seed
         w = self.world
         w.reset(seed)
         self.seed = seed
         # the robot's profile may be randomised per run (Perturbation.limit_scale): scale to it
         self.actions = self.action_set.scaled(w.profile)
         self.encoder.reset(w.plan, w.goals, self.scenario.goal_tolerance)
+        if self.replanner is not None:
+            self.replanner.reset()
         obs, f = self._observe()
         self._progress = self._best = f.progress
         self._best_t = 0.0
@@ -208,6 +241,8 @@ class NavCore:
         info = self.world.step(v, wz)
         obs, f = self._observe()
         w = self.world
+        if self.replanned:                       # progress is measured along the new plan from here
+            self._progress = self._best = f.progress
         if f.progress > self._best + 0.05:       # 5 cm farther along the path than ever: progress
             self._best, self._best_t = f.progress, w.t
         stalled = w.t - self._best_t

@@ -9,6 +9,7 @@ draws that fail are counted, never written. Same family, seed and options: the s
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import Counter
 
@@ -74,7 +75,7 @@ def footprint_path(sc: Scenario) -> np.ndarray:
         if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1) or grid.occ[grid.cell(p)]:
             raise Rejected("start or goal on an obstacle")
     try:
-        legs = [astar(grid, a, b) for a, b in zip(points[:-1], points[1:])]
+        legs = [astar(grid, a, b, clearance=0.0) for a, b in zip(points[:-1], points[1:])]
     except NoPathError:
         raise Rejected("no way for the robot's footprint") from None
     return np.concatenate([legs[0]] + [leg[1:] for leg in legs[1:]])
@@ -173,3 +174,25 @@ def make_world(family: str, seed: int, *, size: float | None = None, boxes: int 
         parse_scenario(yaml.safe_load(text), name)
         return text, rejected
     raise WorldError(f"no {family} world passed its checks in {DRAWS} draws for seed {seed} ({dict(rejected)})")
+
+
+@functools.lru_cache(maxsize=4096)
+def world_scenario(family: str, seed: int) -> Scenario:
+    """World ``seed`` of ``family`` as a parsed scenario (what a training stage drives), made once."""
+    text, _ = make_world(family, seed)
+    return parse_scenario(yaml.safe_load(text))
+
+
+def parse_generated(item: str) -> tuple[str, str] | None:
+    """``FAMILY:SPLIT`` (a stage's item: that family's worlds on that split) -> (family, split); None
+    for anything else (a scenario's name or file); WorldError for an unknown family or split, or a
+    family the split does not hold."""
+    if ":" not in item or item.endswith((".yaml", ".yml")):
+        return None
+    family, split = item.split(":", 1)
+    get_family(family)
+    if split not in SPLITS:
+        raise WorldError(f"{item}: unknown split {split!r}; known: {', '.join(SPLITS)}")
+    if family in TEST_ONLY and split != "test":
+        raise WorldError(f"{item}: {family} worlds are on the test split only")
+    return family, split

@@ -18,7 +18,7 @@ def env_config(cfg: TrainConfig, stage: str, train: bool = True) -> EnvConfig:
         lidar = LidarConfig(range_max=cfg.encoding.range_max, noise_std=r.lidar_noise, dropout=r.lidar_dropout)
         pert = Perturbation(odom_drift=r.odom_drift, latency_steps=r.latency_steps, limit_scale=tuple(r.limit_scale))
     return EnvConfig(scenario=stage, profile=cfg.profile, actions=cfg.actions, encoding=cfg.encoding,
-                     reward=cfg.reward, lidar=lidar, perturbation=pert)
+                     reward=cfg.reward, lidar=lidar, perturbation=pert, replan=cfg.replan)
 
 
 def path_deviation(env: NavCore) -> float:

@@ -52,6 +52,8 @@ class Evaluator:
                 core.set_plan(env.world.plan, env.world.goals)
 
             def command():
+                if env.replanned:          # the env replans as the planner's goal handler does
+                    core.replace_plan(env.encoder.plan)
                 v, w, _ = core.compute(env.world.t, env.pose, env.vel, env.scan)
                 return v, w
             return reset, command
@@ -61,6 +63,8 @@ class Evaluator:
             policy.reset(env.world.plan, env.world.goals, env.scenario.goal_tolerance)
 
         def command():
+            if env.replanned:
+                policy.replace_plan(env.encoder.plan)
             return policy.command(env.pose, env.vel, env.scan)
         return reset, command
 

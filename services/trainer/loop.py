@@ -119,7 +119,7 @@ def evaluate(run: Run, publish) -> dict:
     ``target_success``; the model is kept if it is the best so far (:func:`keep_best`)."""
     c = run.cfg.evaluation
     model = run.model()
-    scen = run.cfg.curriculum.stages[-1]
+    scen = c.stage or run.cfg.curriculum.stages[-1]
 
     def record(rec: dict) -> None:
         # a greedy run: numbered apart under "<run_id>:eval", after_episode says when it ran

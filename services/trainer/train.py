@@ -62,7 +62,7 @@ def train_in_process(cfg: TrainConfig, run_id: str, run_dir: str, out: str | Non
         if bar is not None:
             last = run.evals[-1] if run.evals else None
             greedy = "-" if last is None else f"{last['success']:.0%}/{last['runs']}"
-            bar.set_postfix_str(f"{run.stage_name} eps={rec['epsilon']:.2f} {steps / (time.perf_counter() - t0):.0f} "
+            bar.set_postfix_str(f"{_short(run.stage_name)} eps={rec['epsilon']:.2f} {steps / (time.perf_counter() - t0):.0f} "
                                 f"steps/s upd={run.updates} greedy={greedy}", refresh=False)
             bar.update(1)
 
@@ -110,7 +110,7 @@ def train_with_workers(cfg: TrainConfig, run_id: str, run_dir: str, out: str | N
             def on_record(rec: dict) -> None:
                 if bar is not None and not rec["greedy"]:
                     alive = sum(w["alive"] for w in node.workers.values())
-                    bar.set_postfix_str(f"{run.stage_name} {run.transitions / (time.perf_counter() - t0):.0f} "
+                    bar.set_postfix_str(f"{_short(run.stage_name)} {run.transitions / (time.perf_counter() - t0):.0f} "
                                         f"transitions/s upd={run.updates} workers={alive}", refresh=False)
                     bar.update(1)
 
@@ -147,3 +147,9 @@ def run(args) -> int:
     if args.json:
         atomic_write(args.json, json.dumps(summary, indent=1))
     return 0
+
+
+def _short(stage: str) -> str:
+    """A stage as the progress bar shows it: a long comma list by its first item and how many more."""
+    items = stage.split(",")
+    return stage if len(items) <= 2 else f"{items[0]}+{len(items) - 1} more"
