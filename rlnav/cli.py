@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bridge": ("services.bridges.cli", "hardware bridges: ros1 | ros2"),
     "train": ("services.trainer.train", "train an agent on this machine and write the best model"),
     "eval": ("services.planner.evaluate", "evaluate a planner on a scenario (sim and planner over Zenoh)"),
+    "export": ("rlnav.export", "write a DQN model as an ONNX model (--onnx)"),
     "bench": ("rlnav.bench", "benchmarks, each printing its figures"),
     "worlds": ("rlnav.worlds.cli", "write worlds of a family (clutter, corridors, rooms...) as scenario files"),
 }

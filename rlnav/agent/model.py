@@ -143,6 +143,7 @@ class ModelFile:
     created: float = 0.0
     metrics: dict = field(default_factory=dict)
     dt: float = 0.1                                      # s, control period it was trained at
+    onnx: bytes | None = field(default=None, repr=False, compare=False)  # the ONNX graph it was read from, run as is
 
     # ------------------------------------------------------------ checks
 
@@ -222,7 +223,11 @@ class ModelFile:
             raise ModelError("expected bytes")
         if len(data) > MAX_MODEL_BYTES:
             raise ModelError(f"{len(data)} bytes is more than a model may be ({MAX_MODEL_BYTES})")
-        b = msgpack.unpackb(unseal(bytes(data), FORMAT, FORMAT_VERSION, "model file"), raw=False)
+        return cls.from_body(msgpack.unpackb(unseal(bytes(data), FORMAT, FORMAT_VERSION, "model file"), raw=False))
+
+    @classmethod
+    def from_body(cls, b: dict) -> "ModelFile":
+        """The model of a file's body (the map :meth:`body` writes), checked; ModelError otherwise."""
         enc = EncodingConfig.from_dict(b["encoding"])
         m = cls(agent=b["agent"], encoding=enc, actions=ActionSet.from_dict(b["actions"]),
                 profile=RobotProfile.from_dict(b["profile"]), reward=RewardConfig.from_dict(b["reward"]),
@@ -252,12 +257,7 @@ class ModelFile:
 
     @classmethod
     def load(cls, path) -> "ModelFile":
-        p = Path(path)
-        try:
-            data = p.read_bytes()
-        except OSError as e:
-            raise ModelError(f"{p}: cannot read: {e.strerror or e}") from None
-        return cls.from_bytes(data, str(p))
+        return cls.from_bytes(read_file(path), str(path))
 
     # ------------------------------------------------------------ use
 
@@ -283,6 +283,14 @@ class ModelFile:
                   f"created     {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(self.created))} UTC",
                   f"training    {self.training}", f"metrics     {self.metrics}"]
         return "\n".join(lines)
+
+
+def read_file(path) -> bytes:
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except OSError as e:
+        raise ModelError(f"{p}: cannot read: {e.strerror or e}") from None
 
 
 def seal(fmt: str, version: int, body: bytes) -> bytes:

@@ -5,7 +5,7 @@ Interface (stable; the planner's ``dqn`` and ``qlearning`` plugins wrap it)::
     from rlnav.agent.policy import load_policy, ModelError
     from rlnav.profile import get_profile
 
-    policy = load_policy("models/dqn_default.rlnav",             # a path, the file's bytes, or a ModelFile
+    policy = load_policy("models/dqn_default.rlnav",             # a path (.rlnav or its .onnx export), the file's bytes, or a ModelFile
                          profile=get_profile("turtlebot3_burger"),  # the robot driven (default: the model's)
                          expect_agent="dqn")                      # optional: refuse a qlearning model
     policy.reset(plan, goals)             # plan: (N, 2) float array, the global path in the odom frame;
@@ -40,20 +40,35 @@ import math
 import numpy as np
 
 from rlnav.agent.encoding import Encoder, sector_of
-from rlnav.agent.model import ModelError, ModelFile
+from rlnav.agent.model import ModelError, ModelFile, read_file
+from rlnav.agent.onnx_model import OnnxQNet, from_onnx, looks_like_onnx
 from rlnav.profile import RobotProfile
 
 __all__ = ["LearnedPolicy", "ModelError", "load_policy"]
 
 
+def read_model(source) -> ModelFile:
+    """A :class:`ModelFile` from a path or bytes (an ``.rlnav`` file, or its ONNX export: see
+    rlnav/agent/onnx_model.py), or a :class:`ModelFile`, checked."""
+    if isinstance(source, ModelFile):
+        return source.validate()
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        data, where = bytes(source), "model"
+    else:
+        data, where = read_file(source), str(source)
+    if not looks_like_onnx(data):
+        return ModelFile.from_bytes(data, where)
+    try:
+        return from_onnx(data)
+    except ModelError as e:
+        raise ModelError(f"{where}: {e}") from None
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+        raise ModelError(f"{where}: malformed rlnav metadata in the ONNX model ({type(e).__name__}: {e})") from None
+
+
 def load_policy(source, profile: RobotProfile | None = None, expect_agent: str | None = None) -> "LearnedPolicy":
     """A :class:`LearnedPolicy` from a model path, its bytes, or a :class:`ModelFile`."""
-    if isinstance(source, ModelFile):
-        model = source.validate()
-    elif isinstance(source, (bytes, bytearray, memoryview)):
-        model = ModelFile.from_bytes(bytes(source))
-    else:
-        model = ModelFile.load(source)
+    model = read_model(source)
     if expect_agent is not None and model.agent != expect_agent:
         raise ModelError(f"model is a {model.agent} model, the {expect_agent} planner needs a {expect_agent} one")
     return LearnedPolicy(model, profile)
@@ -76,7 +91,7 @@ class LearnedPolicy:
         self.model = model
         self.agent = model.agent
         if model.agent == "dqn":
-            self._q = model.qnet()
+            self._q = OnnxQNet(model.onnx, Encoder(model.encoding).scale) if model.onnx else model.qnet()
             self._table = None
         else:
             self._q = None
@@ -135,9 +150,7 @@ class LearnedPolicy:
 
     def update(self, source) -> None:
         """New weights (same agent, encoding, actions and network) from bytes, a path or a ModelFile."""
-        m = source if isinstance(source, ModelFile) else (
-            ModelFile.from_bytes(bytes(source)) if isinstance(source, (bytes, bytearray, memoryview))
-            else ModelFile.load(source))
+        m = read_model(source)
         old = self.model
         if (m.agent, m.encoding, m.actions.table) != (old.agent, old.encoding, old.actions.table) or \
                 (m.network.to_dict() if m.network else None) != (old.network.to_dict() if old.network else None):
