@@ -5,14 +5,15 @@ Two layers over :class:`rlnav.sim.world.World`:
 - :class:`NavCore`: the plain environment the trainers step (no Gymnasium overhead): ``reset(seed)``
   returns the encoded state, ``step(action)`` returns ``(state, reward, terminated, truncated, info)``;
   it also records the episode (trajectory, per-step rewards) for the trainer's episode records.
-- :class:`NavigationEnv`: the same as a Gymnasium env, registered as ``rlnav/Navigation-v0`` when this
-  module is imported. Its observation is the encoded state times the encoder's ``scale`` (each value
-  in about [-1, 1], what our networks see after their input scaling); its actions are
-  ``Discrete(len(action set))``::
+- :class:`NavigationEnv`: the same as a Gymnasium env, registered as ``rlnav/Navigation-v0`` by
+  ``import rlnav`` (and by this module). Its observation is the encoded state times the encoder's
+  ``scale`` (each value in about [-1, 1], what our networks see after their input scaling); its actions
+  are ``Discrete(len(action set))``; ``render_mode="rgb_array"`` draws the world from above
+  (rlnav/sim/render.py: walls, obstacles, path, goals, scan, robot), at ``render_fps`` = 1 / ``dt``::
 
       import gymnasium as gym
-      import rlnav.sim.env  # registers rlnav/Navigation-v0
-      env = gym.make("rlnav/Navigation-v0", scenario="scenarios/train_stage2.yaml")
+      import rlnav  # registers rlnav/Navigation-v0
+      env = gym.make("rlnav/Navigation-v0", scenario="scn1b", render_mode="rgb_array")
 
 Keywords of the env (and fields of :class:`EnvConfig`): ``scenario`` (a file or a shipped name),
 ``profile``, ``actions`` ("paper" | "fine"), ``encoding`` and ``reward`` (dicts of their config fields),
@@ -272,11 +273,16 @@ class NavigationEnv(gym.Env):
     """``rlnav/Navigation-v0``: see the module's docstring. ``reset(seed=s)`` draws run ``s`` of the
     scenario; without a seed the runs follow each other from the last seed given."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, scenario: str = "train_stage2", **kw):
+    def __init__(self, scenario: str = "train_stage2", render_mode: str | None = None, **kw):
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r}: this env renders {self.metadata['render_modes']} only")
         cfg = EnvConfig.from_dict({"scenario": scenario, **kw})
         self.core = NavCore(cfg)
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
+        self._view = None
         self.scale = self.core.encoder.scale
         c = cfg.encoding
         hi = np.ones(c.dim, dtype=np.float32)
@@ -303,13 +309,26 @@ class NavigationEnv(gym.Env):
         state, r, term, trunc, info = self.core.step(int(action))
         return self._obs(state), float(r), bool(term), bool(trunc), info
 
+    def render(self):
+        """``rgb_array``: the world from above (rlnav/sim/render.py), with the path and the last scan."""
+        if self.render_mode is None:
+            return None
+        from rlnav.sim.render import TopView
+        core = self.core
+        if self._view is None or self._view[0] is not core.scenario:
+            self._view = (core.scenario, TopView(core.scenario.bounds))
+        started = core.world.setup is not None
+        return self._view[1].draw(core.world, core.encoder.plan if started else None,
+                                  core.scan if started else None)
+
     def close(self):
         self.core.close()
 
 
 def register() -> None:
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="rlnav.sim.env:NavigationEnv")
+    """Register ``rlnav/Navigation-v0`` (``import rlnav`` does it too, without importing this module)."""
+    import rlnav
+    rlnav.register_gym_env(gym)
 
 
 register()
