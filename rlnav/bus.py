@@ -22,6 +22,7 @@ import zenoh
 from rlnav import messages as msg
 from rlnav.protocol import TrainerKeys
 from rlnav.runtime import stopping
+from rlnav.log import log
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
@@ -69,7 +70,7 @@ def open_session(make_conf, endpoints, wait_s: float | None = None) -> zenoh.Ses
             if stopping():
                 raise SystemExit("[rlnav] stopped while waiting for a Zenoh router") from None
             if tries % 3 == 1:
-                print(f"[rlnav] waiting for a Zenoh router at {', '.join(endpoints) or '(none)'}", flush=True)
+                log.info(f"waiting for a Zenoh router at {', '.join(endpoints) or '(none)'}")
 
 
 def add_bus_args(p: argparse.ArgumentParser, robot: bool = True) -> None:
@@ -291,7 +292,7 @@ class Bus:
         self.dropped[key] += 1
         n = self.dropped[key]
         if n & (n - 1) == 0:  # log the 1st, 2nd, 4th, 8th... so a flood cannot flood the log
-            print(f"[rlnav] dropped malformed message on {key} (#{n}): {err}", flush=True)
+            log.warning(f"dropped malformed message on {key} (#{n}): {err}")
 
     def close(self) -> None:
         self.closed.set()
@@ -331,7 +332,7 @@ class Bus:
 def run_router(listen=(DEFAULT_ENDPOINT,), stop: threading.Event | None = None) -> None:
     """A Zenoh router in this process (a zenoh-python session in router mode) until ``stop`` is set."""
     session = zenoh.open(make_config(connect=(), listen=listen, mode="router"))
-    print(f"[rlnav] router listening on {', '.join(listen)}", flush=True)
+    log.info(f"router listening on {', '.join(listen)}")
     try:
         while not (stop and stop.is_set()):
             time.sleep(0.2)

@@ -11,6 +11,9 @@ import argparse
 import importlib
 import sys
 
+from rlnav import __version__
+from rlnav.log import ENV, LEVELS, setup
+
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("rlnav.up", "start router, sim, planner, trainer and dashboard on this machine"),
@@ -35,6 +38,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     sub.required = True
     for name, (module, help_) in COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
+        p.add_argument("--log-level", default=None, choices=LEVELS,
+                       help=f"what to log: {', '.join(LEVELS)} (default ${ENV}, else info)")
         if only is None or name == only:
             mod = importlib.import_module(module)
             mod.add_arguments(p)
@@ -54,6 +59,11 @@ def main(argv: list[str] | None = None) -> int:
         parser = _help_parser()
     args = parser.parse_args(argv)
     try:
+        setup(args.log_level)
+    except ValueError as e:
+        print(f"rlnav: ${ENV}: {e}", file=sys.stderr)
+        return 2
+    try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         return 130
@@ -61,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _help_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rlnav", description="rlnav: RL local planner for mobile robots over Zenoh")
+    parser.add_argument("--version", action="version", version=f"rlnav {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (_, help_) in COMMANDS.items():

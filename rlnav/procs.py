@@ -15,6 +15,9 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+import logging
+
+log = logging.getLogger("rlnav.up")
 
 
 def free_port() -> int:
@@ -108,7 +111,7 @@ class Supervisor:
             if c.next_start == 0.0:
                 delay = min(30.0, 2.0 ** min(c.restarts, 5))
                 c.next_start = now + delay
-                print(f"[rlnav up] {c.name} exited with {c.proc.returncode}; restarting in {delay:.0f} s", flush=True)
+                log.warning(f"{c.name} exited with {c.proc.returncode}; restarting in {delay:.0f} s")
             elif now >= c.next_start:
                 c.restarts += 1
                 c.next_start = 0.0

@@ -15,6 +15,9 @@ import time
 from rlnav.procs import Supervisor, rlnav_argv, wait_port
 from rlnav.runtime import stop_on_signals
 from rlnav.scenario import PAPER_SCENARIOS, SCENARIO_DIR
+import logging
+
+log = logging.getLogger("rlnav.up")
 
 SHIPPED_MODEL = SCENARIO_DIR.parent / "models" / "dqn_default.rlnav"
 
@@ -74,10 +77,10 @@ def run(args) -> int:
                 pargs.append("--lockstep")
             sup.start("planner", rlnav_argv(*pargs))
         names = ", ".join(c.name for c in sup.children)
-        print(f"[rlnav up] running: {names}\n[rlnav up] dashboard: http://127.0.0.1:{args.port}  "
-              f"logs: {logs}  (Ctrl-C stops everything)", flush=True)
+        log.info(f"running: {names}")
+        log.info(f"dashboard: http://127.0.0.1:{args.port}  logs: {logs}  (Ctrl-C stops everything)")
         while not stop.is_set():
             sup.poll()
             stop.wait(0.5)
-        print("[rlnav up] stopping...", flush=True)
+        log.info("stopping...")
     return 0

@@ -7,6 +7,7 @@ from typing import Callable
 
 from rlnav import messages as msg
 from services.bridges import core
+from rlnav.log import log
 
 
 class Bridge:
@@ -22,7 +23,7 @@ class Bridge:
         return {}
 
     def warn(self, text: str) -> None:
-        print(f"[rlnav] bridge {self.name}: {text}", flush=True)
+        log.info(f"bridge {self.name}: {text}")
 
     # ------------------------------------------------------------ ROS -> rlnav
 

@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 from typing import Callable
+from rlnav.log import log
 
 # Each entry takes the schema from version i to i + 1. Append only: never edit a released step.
 MIGRATIONS: list[str] = [
@@ -147,7 +148,7 @@ class Writer:
                     pass
                 self.failed += 1
                 if self.failed & (self.failed - 1) == 0:
-                    print(f"[rlnav] dashboard: write failed (#{self.failed}): {type(e).__name__}: {e}", flush=True)
+                    log.warning(f"dashboard: write failed (#{self.failed}): {type(e).__name__}: {e}")
                 fut.set_exception(e)
 
     def flush(self, timeout: float = 10.0) -> None:

@@ -20,6 +20,7 @@ from typing import Callable
 from rlnav.procs import Child, Supervisor, rlnav_argv
 from services.dashboard import crud
 from services.dashboard.db import Reader, Writer
+from rlnav.log import log
 
 STOP_GRACE_S = 10.0
 
@@ -104,7 +105,7 @@ class JobManager:
             data = json.loads(path.read_text())
             self.on_eval_file(job_id, data)
         except (OSError, ValueError) as e:
-            print(f"[rlnav] dashboard: evaluation file {path} not imported: {e}", flush=True)
+            log.warning(f"dashboard: evaluation file {path} not imported: {e}")
 
     def _watch(self) -> None:
         stopping: dict[str, float] = {}
@@ -118,7 +119,7 @@ class JobManager:
                     try:
                         self._finish(job_id, child)
                     except Exception as e:  # the watcher must outlive one bad job
-                        print(f"[rlnav] dashboard: job {job_id}: {e}", flush=True)
+                        log.warning(f"dashboard: job {job_id}: {e}")
                     stopping.pop(job_id, None)
                     continue
                 row = crud.job_row(self.reader, job_id)

@@ -25,6 +25,7 @@ from services.dashboard.db import Reader, Writer
 from services.dashboard.ingest import Ingest
 from services.dashboard.jobs import JobManager
 from services.dashboard.live import LiveHub
+from rlnav.log import log
 
 
 def add_arguments(p) -> None:
@@ -84,7 +85,7 @@ def run(args) -> int:
     if created:
         print(f"[rlnav] dashboard token (printed once; kept in {settings.token_path}, mode 600):\n{token}", flush=True)
     else:
-        print(f"[rlnav] dashboard token: in {settings.token_path}", flush=True)
+        log.info(f"dashboard token: in {settings.token_path}")
     app = create_app(ctx, token)
     stop_estops = threading.Event()
     threading.Thread(target=ctx.repeat_estops, args=(stop_estops,), name="estop", daemon=True).start()
@@ -96,8 +97,8 @@ def run(args) -> int:
 
     server = Server(uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
                                    access_log=False, timeout_graceful_shutdown=3))
-    print(f"[rlnav] dashboard at http://{settings.host}:{settings.port} (db {settings.db_path}, "
-          f"bus {', '.join(settings.endpoints)})", flush=True)
+    log.info(f"dashboard at http://{settings.host}:{settings.port} (db {settings.db_path}, "
+             f"bus {', '.join(settings.endpoints)})")
     # uvicorn captures SIGINT/SIGTERM while it serves and raises them again when done: with our own
     # handlers installed first, that second delivery only sets an event, and the cleanup below runs.
     stop_on_signals()

@@ -86,13 +86,34 @@ def eval_payload(result: dict) -> bytes:
     return msg.pack({**result, "eval_id": eval_id, "stamp": time.time()})
 
 
+def run_line(scenario: str, planner: str, rec: dict) -> str:
+    """The line printed as a run ends."""
+    t = f"{rec['time_s']:.1f} s" if rec.get("time_s") is not None else "-"
+    return (f"  {scenario} {planner} run {rec['run']} seed {rec['seed']}: {rec['outcome']:<13} {t:>8}  "
+            f"area {rec['path_area_m2']:.2f} m2  clearance {rec['min_clearance_m']:.3f} m")
+
+
+def progress(total: int | None, desc: str):
+    """A bar of runs with their ETA on stderr (the runs' lines and the tables stay on stdout)."""
+    from tqdm import tqdm
+    # shown after a second, so a refusal stays the one line it is
+    return tqdm(total=total, unit="run", desc=desc, dynamic_ncols=True, file=sys.stderr, delay=1.0)
+
+
+def _runs_of(scenario: str, runs: int | None) -> int | None:
+    try:
+        return runs if runs is not None else load_scenario(scenario).runs
+    except ScenarioError:
+        return None          # evaluate() says what is wrong with it
+
+
 def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | None = None, seed: int = 0,
              connect: list[str] | None = None, robot: str = "robot0", replan: bool = False,
              profile: str = "burger_sim", log_dir: Path | None = None, quiet: bool = False,
-             router: str | None = None) -> dict:
+             router: str | None = None, on_run=None) -> dict:
     """Run the evaluation; returns the evaluation JSON as a dict."""
     return evaluate_worlds([scenario], planner, model, runs, seed, connect, robot, replan, profile, log_dir, quiet,
-                           router)[0]
+                           router, on_run)[0]
 
 
 def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None, runs: int | None = None,
@@ -163,9 +184,7 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
                 if on_run:
                     on_run(e.scenario, rec)
                 if not quiet:
-                    t = f"{rec['time_s']:.1f} s" if rec.get("time_s") is not None else "-"
-                    print(f"  {e.scenario} {planner} run {e.run} seed {rec['seed']}: {rec['outcome']:<13} {t:>8}  "
-                          f"area {rec['path_area_m2']:.2f} m2  clearance {rec['min_clearance_m']:.3f} m", flush=True)
+                    print(run_line(e.scenario, planner, rec), flush=True)
             results = []
             for sc in scs:
                 recs = records[sc.name]
@@ -309,7 +328,8 @@ def add_arguments(p) -> None:
     p.add_argument("--rows", default=",".join(PAPER_ROWS), help="with --paper: which scenarios")
     p.add_argument("--out", default=None,
                    help="with --paper or --suite: folder for the table, JSON and pictures "
-                        "(default: docs/results; out/suites/NAME-SPLIT)")
+                        "(default: a new runs/paper-DATE-TIME; out/suites/NAME-SPLIT); --paper adds to the "
+                        "rows and planners already in it")
     p.add_argument("--logs", default=None, help="folder for the child processes' logs")
 
 
@@ -329,12 +349,19 @@ def run(args) -> int:
     if not args.scenario or not args.planner:
         print("rlnav eval: --scenario and --planner are needed (or --paper, or --suite NAME)", file=sys.stderr)
         return 2
+    bar = progress(_runs_of(args.scenario, args.runs), f"{args.scenario} {args.planner}")
+
+    def on_run(name, rec):
+        bar.write(run_line(name, args.planner, rec), file=sys.stdout)
+        bar.update()
     try:
         result = evaluate(args.scenario, args.planner, args.model, args.runs, args.seed, args.connect,
-                          args.robot, args.replan, args.profile, logs)
+                          args.robot, args.replan, args.profile, logs, quiet=True, on_run=on_run)
     except (EvalError, ScenarioError, ValueError, OSError) as e:
+        bar.close()
         print(f"rlnav eval: {e}", file=sys.stderr)
         return 1
+    bar.close()
     if args.json:
         atomic_write(args.json, json.dumps(result, indent=1))
     print(format_table([result]))
@@ -342,7 +369,8 @@ def run(args) -> int:
 
 
 def run_paper(args, logs) -> int:
-    out = Path(args.out or "docs/results")
+    # a folder of its own unless told: the shipped figures in docs/results stay as they are
+    out = Path(args.out) if args.out else REPO / "runs" / time.strftime("paper-%Y%m%d-%H%M%S")
     rows = [r for r in args.rows.split(",") if r]
     planners = [p for p in (args.planners or ",".join(PAPER_PLANNERS)).split(",") if p]
     bad = [r for r in rows if r not in PAPER_SCENARIOS] + [p for p in planners if p not in PLUGINS]
@@ -350,6 +378,8 @@ def run_paper(args, logs) -> int:
         print(f"rlnav eval --paper: unknown row(s) or planner(s) {bad}", file=sys.stderr)
         return 2
     results, missing = [], []
+    print(f"rlnav eval --paper: writing into {out}", flush=True)
+    bar = progress(len(planners) * sum(_runs_of(r, args.runs) or 0 for r in rows), "paper")
     kids = Supervisor(str(logs) if logs else None, quiet=True)
     try:
         ep = start_router(kids)
@@ -363,16 +393,19 @@ def run_paper(args, logs) -> int:
                 t0 = time.time()
                 try:
                     r = evaluate(row, planner, model, args.runs, args.seed, router=ep, robot=f"eval_{planner}_{row}",
-                                 replan=args.replan, profile=args.profile, log_dir=logs)
+                                 replan=args.replan, profile=args.profile, log_dir=logs,
+                                 quiet=True, on_run=lambda name, rec, p=planner: (
+                                     bar.write(run_line(name, p, rec), file=sys.stdout), bar.update()))
                 except EvalError as e:
                     print(f"rlnav eval --paper: {row} {planner}: {e}", file=sys.stderr)
                     continue
                 results.append(r)
                 atomic_write(out / "json" / f"{row}_{planner}.json", json.dumps(r))
                 plot_result(r, out / f"{row}_{planner}.png", load_scenario(row).walls)
-                print(f"{row} {planner}: {r['summary']['successes']}/{r['summary']['runs']} "
-                      f"({time.time() - t0:.0f} s wall)", flush=True)
+                bar.write(f"{row} {planner}: {r['summary']['successes']}/{r['summary']['runs']} "
+                          f"({time.time() - t0:.0f} s wall)", file=sys.stdout)
     finally:
+        bar.close()
         kids.stop_all()
     # the table covers every row and planner evaluated into this folder (runs may be split up)
     done = {(r["scenario"], r["planner"]) for r in results}

@@ -42,6 +42,7 @@ from rlnav.control.core import PlannerCore
 from rlnav.control.plugin import PLUGINS
 from rlnav.control.goals import GoalHandler, RunStart
 from rlnav import global_planner
+from rlnav.log import log
 
 STATE_PERIOD_S = 0.5          # planner/state at 2 Hz
 LOCKSTEP_ASK_S = 0.5          # lockstep: with nothing to answer this long, ask the sim for its latest state
@@ -98,7 +99,7 @@ class PlannerNode:
             try:
                 self.core.load_model(payload)
                 self.weights_loaded += 1
-                print(f"[rlnav] planner: new weights loaded ({len(payload)} bytes)", flush=True)
+                log.info(f"planner: new weights loaded ({len(payload)} bytes)")
             except ValueError as e:
                 self.weights_refused += 1
                 self.bus.count_drop(key, e)
@@ -173,7 +174,7 @@ class PlannerNode:
         known = g.no_plan
         g.maybe_replan(now, pose, scan)
         if g.no_plan is not None and known is None:
-            print(f"[rlnav] planner: no_plan: {g.no_plan}", flush=True)
+            log.warning(f"planner: no_plan: {g.no_plan}")
             self.bus.put(self.keys.goal_status, msg.pack({"status": "no_plan", "reason": g.no_plan}), reliable=True)
         return g.no_plan is not None
 
@@ -339,9 +340,8 @@ def run(args) -> int:
     with Bus.from_args(args) as bus:
         node = PlannerNode(bus, core, args.robot, args.lockstep, args.rate, args.replan, args.replan_period,
                            args.stop_lead)
-        print(f"[rlnav] planner {args.planner} robot={args.robot} "
-              f"{'lockstep' if args.lockstep else f'{args.rate:g} Hz'} replan={'on' if args.replan else 'off'}",
-              flush=True)
+        log.info(f"planner {args.planner} robot={args.robot} "
+                 f"{'lockstep' if args.lockstep else f'{args.rate:g} Hz'} replan={'on' if args.replan else 'off'}")
         node.run(stop)
         if not args.lockstep:
             node.publish(0.0, 0.0)    # leave the robot stopped (in lockstep it moves only when answered)

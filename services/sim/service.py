@@ -28,6 +28,7 @@ from rlnav.runtime import stop_on_signals
 from rlnav.scenario import RunSetup, ScenarioError, load_scenario
 from rlnav.sim.run import CMD_TIMEOUT_S, RunRecorder
 from rlnav.sim.world import LidarConfig, Perturbation, World
+from rlnav.log import log
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz (Zenoh does not latch)
 PAUSE_AFTER_OUTCOME_S = 1.0
@@ -262,8 +263,8 @@ def run(args) -> int:
     stop = stop_on_signals()
     with Bus.from_args(args) as bus:
         node = SimNode(bus, worlds, args.robot, args.seed, args.runs)
-        print(f"[rlnav] sim {args.scenario} robot={args.robot} "
-              f"{'lockstep' if args.lockstep else 'real-time'} period={args.period}s", flush=True)
+        log.info(f"sim {args.scenario} robot={args.robot} "
+                 f"{'lockstep' if args.lockstep else 'real-time'} period={args.period}s")
         (node.run_lockstep if args.lockstep else node.run_realtime)(stop)
     for w in worlds:
         w.close()

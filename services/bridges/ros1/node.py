@@ -33,6 +33,7 @@ from rlnav.runtime import stop_on_signals
 from services.bridges import core
 from services.bridges.bridge import Bridge
 from services.bridges.rosenv import ARGS_ENV
+from rlnav.log import log
 
 PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
 RESTART_EXIT = 75         # never returned: the node re-executes itself instead
@@ -113,7 +114,7 @@ def run(args) -> int:
     rospy.loginfo(f"rlnav bridge ros1: robot={args.robot} master={rosgraph.get_master_uri()} "
                   f"scan={args.scan_topic} odom={args.odom_topic} plan={args.plan_topic} goal={args.goal_topic} "
                   f"cmd={args.cmd_topic} profile={args.profile}")
-    print(f"[rlnav] bridge ros1 up: robot={args.robot}", flush=True)
+    log.info(f"bridge ros1 up: robot={args.robot}")
     next_check = next_status = time.monotonic()
     restart = False
     try:
@@ -133,7 +134,7 @@ def run(args) -> int:
         bridge.send(0.0, 0.0)       # existing ROS connections outlive the master: stop the robot
         bus.close()
     if restart:
-        print("[rlnav] bridge ros1: ROS master restarted; registering anew", flush=True)
+        log.warning("bridge ros1: ROS master restarted; registering anew")
         rospy.signal_shutdown("master restarted")
         os.execv(sys.executable, [sys.executable, "-m", "services.bridges.ros1.node"])
     rospy.signal_shutdown("stopped")

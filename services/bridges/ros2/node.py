@@ -22,6 +22,7 @@ from rlnav.runtime import stop_on_signals
 from services.bridges import core
 from services.bridges.bridge import Bridge
 from services.bridges.ros2 import wire
+from rlnav.log import log
 
 PERIOD_S = 0.1
 
@@ -128,8 +129,8 @@ def run(args) -> int:
     bus = Bus.from_args(args)      # waits for a router that is not up yet
     ros = Bus(connect=args.ros_connect) if args.ros_connect else bus
     bridge = Ros2Bridge(args, bus, ros)
-    print(f"[rlnav] bridge ros2 up: robot={args.robot} layout={args.layout} namespace={args.namespace or '-'} "
-          f"cmd={bridge.layout.key(bridge.cmd_ep)} ({bridge.cmd_type})", flush=True)
+    log.info(f"bridge ros2 up: robot={args.robot} layout={args.layout} namespace={args.namespace or '-'} "
+             f"cmd={bridge.layout.key(bridge.cmd_ep)} ({bridge.cmd_type})")
     next_status = time.monotonic()
     try:
         while not stop.is_set():
