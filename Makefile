@@ -3,6 +3,9 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The Debian packages the ROS and browser tests need (python3-venv too), checked or installed first,
+# again only when their list changes.
+SYSTEM := $(VENV)/.system-packages
 
 .PHONY: up test test-all setup clean
 
@@ -13,17 +16,22 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
+$(SYSTEM): .ci/system-packages.txt .ci/system-packages
+	.ci/system-packages
+	mkdir -p $(VENV) && touch $(SYSTEM)
+
 setup: $(STAMP)
 
 up: $(STAMP)
 	$(BIN)/rlnav up
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -q
+# RLNAV_REQUIRE_SYSTEM: a ROS or browser test that skips fails instead (its packages were promised).
+test: $(SYSTEM) $(STAMP)
+	RLNAV_REQUIRE_SYSTEM=1 $(BIN)/python -m pytest -q
 
 # The long tests too (training, soak, faults), as CI runs them.
-test-all: $(STAMP)
-	$(BIN)/python -m pytest -q -m ''
+test-all: $(SYSTEM) $(STAMP)
+	RLNAV_REQUIRE_SYSTEM=1 $(BIN)/python -m pytest -q -m ''
 
 clean:
 	rm -rf $(VENV)

@@ -15,6 +15,21 @@ from rlnav.procs import free_port, wait_port  # noqa: F401  (tests import them f
 
 REPO = Path(__file__).resolve().parent.parent
 RLNAV = [sys.executable, "-m", "rlnav.cli"]
+# Tests whose Debian packages `make test` installs or demands (.ci/system-packages): there a skip of
+# one of them would hide that the suite did not run what README says it runs, so it fails instead.
+SYSTEM_MARKERS = ("ros", "browser")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if (rep.skipped and os.environ.get("RLNAV_REQUIRE_SYSTEM") == "1"
+            and any(item.get_closest_marker(m) for m in SYSTEM_MARKERS)):
+        reason = rep.longrepr[2] if isinstance(rep.longrepr, tuple) else str(rep.longrepr)
+        reason = reason.removeprefix("Skipped: ")
+        rep.outcome = "failed"
+        rep.longrepr = f"skipped where RLNAV_REQUIRE_SYSTEM=1 demands it run: {reason}"
 
 
 class Procs:
