@@ -258,3 +258,42 @@ def test_training_job_is_spawned_connected_and_stopped(dash):
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
     assert c.post(f"/api/training/{job['job_id']}/stop", headers=auth).status_code == 409
+
+
+def _stop(proc) -> str:
+    os.killpg(proc.pid, signal.SIGTERM)
+    return proc.communicate(timeout=20)[0]
+
+
+def test_token_given_in_the_environment_or_a_secret_file(router, procs, tmp_path):
+    """As Compose gives it: $RLNAV_DASHBOARD_TOKEN, or $RLNAV_DASHBOARD_TOKEN_FILE naming a read-only secret
+    made beforehand. Either one is the token; no token file is made, nothing prints the token."""
+    secret = tmp_path / "secrets" / "dashboard_token"
+    secret.parent.mkdir()
+    secret.write_text("file-token-0123456789abcdef\n")
+    secret.chmod(0o400)
+    for n, (token, env) in enumerate([("env-token-0123456789abcdef", {"RLNAV_DASHBOARD_TOKEN": "env-token-0123456789abcdef"}),
+                                      ("file-token-0123456789abcdef", {"RLNAV_DASHBOARD_TOKEN_FILE": str(secret),
+                                                                       "RLNAV_DASHBOARD_TOKEN": ""})]):
+        data = tmp_path / f"dash{n}"
+        base, proc, _ = start_dashboard(procs, router, data, env=env)
+        with httpx.Client(base_url=base, timeout=10) as c:
+            for headers, status in (({}, 401), ({"authorization": "Bearer wrong-0123456789abcdef"}, 401),
+                                    ({"authorization": f"Bearer {token}"}, 422)):
+                r = c.post("/api/robots/r1/goal", json={"x": "far"}, headers=headers)
+                assert r.status_code == status, (env, headers, r.text)
+        out = _stop(proc)
+        assert token not in out and "dashboard token: in" in out, out
+        assert not (data / "dashboard.token").exists()
+    assert secret.read_text() == "file-token-0123456789abcdef\n"
+
+
+@pytest.mark.parametrize("token, path_given, error", [
+    ("short", False, "at least 16 characters"),
+    ("env-token-0123456789abcdef", True, "give one"),
+])
+def test_a_given_token_that_cannot_be_used_is_refused(tmp_path, token, path_given, error):
+    from services.dashboard.auth import load_token
+    with pytest.raises(ValueError, match=error):
+        load_token(token, tmp_path / "dashboard.token", path_given)
+    assert not (tmp_path / "dashboard.token").exists()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from rlnav.bus import connect_endpoints
@@ -26,6 +26,7 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default_factory=default_data_dir, description="database, token, job logs, models")
     db: Path | None = Field(None, description="SQLite file (default DATA_DIR/dashboard.sqlite)")
     token_file: Path | None = Field(None, description="bearer token file (default DATA_DIR/dashboard.token)")
+    token: SecretStr | None = Field(None, description="the bearer token itself (then no token file is read or made)")
     connect: list[str] = Field(default_factory=list, description="Zenoh endpoints (default $RLNAV_CONNECT)")
     mode: str = Field("client", description="Zenoh session mode")
     zenoh_config: str | None = Field(None, description="Zenoh config file (TLS, access control); $RLNAV_ZENOH_CONFIG")
@@ -35,6 +36,12 @@ class Settings(BaseSettings):
     robot_timeout_s: float = Field(3.0, gt=0.0, description="a robot silent this long shows as offline")
     max_jobs: int = Field(4, ge=1, le=64, description="training / evaluation processes running at once")
     writer_queue: int = Field(10_000, ge=10, description="records waiting for the SQLite writer")
+
+    @field_validator("token", mode="before")
+    @classmethod
+    def _empty_token_is_none(cls, v):
+        """``RLNAV_DASHBOARD_TOKEN=`` (Compose's ``${RLNAV_DASHBOARD_TOKEN:-}``) means no token given."""
+        return None if v is None or str(v).strip() == "" else v
 
     @model_validator(mode="after")
     def _data_beside_db(self):

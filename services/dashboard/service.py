@@ -1,7 +1,7 @@
 """``rlnav dashboard``: the REST API and web page (FastAPI on uvicorn), fed over Zenoh, kept in SQLite.
 
 Binds 127.0.0.1:8000 by default. The bearer token for changing requests is made at first start, kept
-in a file of mode 600 and printed once. Ctrl-C (or SIGTERM) stops the server, the jobs it started,
+in a file of mode 600 and printed once, unless it is given ($RLNAV_DASHBOARD_TOKEN or a token file). Ctrl-C (or SIGTERM) stops the server, the jobs it started,
 the bus and the database writer, in that order, so every queued record is written.
 """
 
@@ -18,7 +18,7 @@ from rlnav.bus import Bus, add_bus_args
 from rlnav.protocol import EvalResult
 from rlnav.runtime import stop_on_signals
 from services.dashboard import crud
-from services.dashboard.auth import load_or_create_token
+from services.dashboard.auth import load_token
 from services.dashboard.config import Settings
 from services.dashboard.context import Context
 from services.dashboard.db import Reader, Writer
@@ -34,7 +34,9 @@ def add_arguments(p) -> None:
     p.add_argument("--db", type=Path, default=None, help="SQLite file (default DATA_DIR/dashboard.sqlite)")
     p.add_argument("--data-dir", type=Path, default=None,
                    help="database, token, job logs (default ~/.local/share/rlnav; $RLNAV_DASHBOARD_DATA_DIR)")
-    p.add_argument("--token-file", type=Path, default=None, help="bearer token file (default DATA_DIR/dashboard.token)")
+    p.add_argument("--token-file", type=Path, default=None,
+                   help="bearer token file, made if missing (default DATA_DIR/dashboard.token; $RLNAV_DASHBOARD_TOKEN_FILE; "
+                        "or the token itself in $RLNAV_DASHBOARD_TOKEN)")
     add_bus_args(p, robot=False)
 
 
@@ -47,10 +49,12 @@ def settings_from_args(args) -> Settings:
 
 
 def build(settings: Settings):
-    """Open the database (migrated), the bus and the jobs; returns (context, ingest, token, created)."""
+    """Open the database (migrated), the bus and the jobs; returns (context, ingest, token, created, where
+    the token is)."""
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     settings.db_path.parent.mkdir(parents=True, exist_ok=True)
-    token, created = load_or_create_token(settings.token_path)
+    given = settings.token.get_secret_value() if settings.token else None
+    token, created, where = load_token(given, settings.token_path, settings.token_file is not None)
     try:
         bus = Bus(connect=settings.endpoints, listen=settings.listen, mode=settings.mode,
                   config_file=settings.zenoh_config)
@@ -68,7 +72,7 @@ def build(settings: Settings):
                       cwd=Path(__file__).resolve().parents[2], zenoh_config=settings.zenoh_config)
     ctx = Context(settings=settings, reader=reader, writer=writer, live=live, bus=bus, jobs=jobs)
     ingest = Ingest(bus, writer, live)
-    return ctx, ingest, token, created
+    return ctx, ingest, token, created, where
 
 
 def run(args) -> int:
@@ -78,14 +82,14 @@ def run(args) -> int:
 
     try:
         settings = settings_from_args(args)
-        ctx, ingest, token, created = build(settings)
+        ctx, ingest, token, created, where = build(settings)
     except (ValidationError, PermissionError, ValueError, OSError, RuntimeError, sqlite3.Error) as e:
         print(f"rlnav dashboard: {e}", file=sys.stderr)
         return 2
     if created:
         print(f"[rlnav] dashboard token (printed once; kept in {settings.token_path}, mode 600):\n{token}", flush=True)
     else:
-        log.info(f"dashboard token: in {settings.token_path}")
+        log.info(f"dashboard token: in {where}")
     app = create_app(ctx, token)
     stop_estops = threading.Event()
     threading.Thread(target=ctx.repeat_estops, args=(stop_estops,), name="estop", daemon=True).start()
