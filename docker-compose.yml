@@ -1,35 +1,76 @@
-# rlnav as separate containers over one Zenoh router. `docker compose up` runs the simulator stack;
-# a real robot instead of the sim (the planner should then get `--profile turtlebot3_burger`):
-#   ROS 2: docker compose --profile bridge up router planner bridge-ros2
-#   ROS 1: docker compose --profile bridge-ros1 up router planner bridge-ros1   (docs/bridges.md)
+# rlnav as separate containers over one Zenoh router (README, Compose). Before the first start, the
+# dashboard's token (a secret file; uid 1000 is the image's user):
+#   mkdir -p secrets && (umask 077; openssl rand -base64 32 > secrets/dashboard_token)
+# Then `docker compose up` runs the simulator stack (dashboard on http://127.0.0.1:8000).
+# A real robot instead of the sim (the planner with the real Burger's limits, turtlebot3_burger):
+#   ROS 2: docker compose --profile bridge up bridge-ros2
+#   ROS 1: ROS_MASTER_URI=http://turtlebot:11311 ROS_IP=<this host> docker compose --profile bridge-ros1 up bridge-ros1
+# Robots and remote services over TLS (certificates in ./tls, deploy/zenoh/make-certs.sh):
+#   docker compose --profile robots up -d router-robots
+
+x-connect: &connect
+  RLNAV_CONNECT: tcp/router:7447
+
+x-after-router: &after-router
+  router: {condition: service_healthy}
+
+# every service runs the one image that the router's service builds
 x-rlnav: &rlnav
-  build: {context: ., dockerfile: docker/Dockerfile}
   image: rlnav:latest
+  pull_policy: never
   restart: unless-stopped
-  environment:
-    RLNAV_CONNECT: tcp/router:7447
-  depends_on: [router]
+  environment: *connect
+  depends_on: *after-router
 
 services:
   router:
     <<: *rlnav
-    depends_on: []
+    build: {context: ., dockerfile: docker/Dockerfile, target: rlnav}
+    pull_policy: build
+    depends_on: {}
     command: ["router", "--listen", "tcp/0.0.0.0:7447"]
-    ports: ["127.0.0.1:7447:7447"]
+    ports: ["127.0.0.1:7447:7447"]   # the host's own tools and the ROS 1 bridge (host network)
+    healthcheck:
+      test: ["CMD", "python", "-m", "rlnav.health", "tcp/127.0.0.1:7447"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 10s
+
+  # the endpoint for robots and remote services: TLS with mutual authentication and the access control
+  # of deploy/zenoh/router.json5, linked to the router above
+  router-robots:
+    <<: *rlnav
+    profiles: ["robots", "bridge"]
+    environment:
+      RLNAV_ZENOH_CONFIG: deploy/zenoh/router.json5
+    command: ["router", "--listen", "tls/0.0.0.0:7448", "--connect", "tcp/router:7447"]
+    ports: ["7448:7448"]
+    volumes:
+      - ./deploy/zenoh/router.json5:/app/deploy/zenoh/router.json5:ro
+      - ./tls:/app/tls:ro
+    healthcheck:
+      test: ["CMD", "python", "-m", "rlnav.health", "tls/127.0.0.1:7448"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 10s
 
   sim:
     <<: *rlnav
     command: ["sim", "--scenario", "scn1a,scn1b,scn1c,scn2,scn3,scn4", "--robot", "robot0"]
 
+  # the trainer's best model lands in the models volume and the planner starts from it; while they
+  # both run, the planner also takes each weight publication (rlnav/trainer/weights)
   planner:
     <<: *rlnav
-    # loads the trainer's weights as they are published (rlnav/trainer/weights)
-    command: ["planner", "--planner", "dqn", "--robot", "robot0"]
+    command: ["planner", "--planner", "dqn", "--robot", "robot0", "--model", "/models/dqn.rlnav"]
+    volumes: ["rlnav-models:/models:ro"]
 
   trainer:
     <<: *rlnav
-    command: ["trainer", "--agent", "dqn", "--checkpoint-dir", "/data/trainer"]
-    volumes: ["rlnav-data:/data"]
+    command: ["trainer", "--agent", "dqn", "--checkpoint-dir", "/data/trainer", "--out", "/models/dqn.rlnav"]
+    volumes: ["rlnav-data:/data", "rlnav-models:/models"]
 
   worker:
     <<: *rlnav
@@ -37,35 +78,56 @@ services:
 
   dashboard:
     <<: *rlnav
+    environment:
+      <<: *connect
+      RLNAV_DASHBOARD_TOKEN_FILE: /run/secrets/dashboard_token
     command: ["dashboard", "--host", "0.0.0.0", "--port", "8000", "--db", "/data/dashboard.sqlite"]
     ports: ["127.0.0.1:8000:8000"]
     volumes: ["rlnav-data:/data"]
+    secrets: [dashboard_token]
+    healthcheck:
+      test: ["CMD", "python", "-m", "rlnav.health", "http://127.0.0.1:8000/api/health"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 20s
+
+  # the planner for a real robot: the real Burger's limits, the learned actions scaled onto them
+  planner-burger:
+    <<: *rlnav
+    profiles: ["bridge", "bridge-ros1"]
+    command: ["planner", "--planner", "dqn", "--robot", "robot0", "--model", "/models/dqn.rlnav",
+              "--profile", "turtlebot3_burger"]
+    volumes: ["rlnav-models:/models:ro"]
 
   bridge-ros2:
     <<: *rlnav
     profiles: ["bridge"]
-    command: ["bridge", "ros2", "--robot", "robot0"]
+    depends_on:
+      <<: *after-router
+      planner-burger: {condition: service_started}
+    command: ["bridge", "ros2", "--robot", "robot0", "--profile", "turtlebot3_burger"]
 
   bridge-ros1:
     <<: *rlnav
     profiles: ["bridge-ros1"]
     image: rlnav-ros1:latest
-    build:
-      context: .
-      dockerfile_inline: |
-        FROM rlnav:latest
-        USER root
-        RUN apt-get update && apt-get install -y --no-install-recommends ros-core python3-rospy \
-            python3-std-msgs python3-sensor-msgs python3-nav-msgs python3-geometry-msgs python3-tf2-msgs \
-            python3-venv && rm -rf /var/lib/apt/lists/*
-        RUN python -m services.bridges.rosenv && chown -R rlnav /app/.venv-ros
-        USER rlnav
+    build: {context: ., dockerfile: docker/Dockerfile, target: ros1}
+    pull_policy: build
+    depends_on:
+      <<: *after-router
+      planner-burger: {condition: service_started}
     network_mode: host               # ROS 1 nodes connect to each other directly
     environment:
       RLNAV_CONNECT: tcp/127.0.0.1:7447
-      ROS_MASTER_URI: http://turtlebot:11311
-      ROS_IP: 192.0.2.10             # this machine's address as the robot sees it
+      ROS_MASTER_URI: ${ROS_MASTER_URI:-http://turtlebot:11311}
+      ROS_IP: ${ROS_IP:-}            # this machine's address as the robot sees it
     command: ["bridge", "ros1", "--robot", "robot0", "--profile", "turtlebot3_burger"]
 
 volumes:
   rlnav-data: {}
+  rlnav-models: {}
+
+secrets:
+  dashboard_token:
+    file: ./secrets/dashboard_token

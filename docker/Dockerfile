@@ -1,5 +1,6 @@
-# One image for every rlnav service; docker-compose.yml picks the subcommand.
-FROM python:3.11-slim-bookworm
+# Two images from one build: `rlnav` for every rlnav service (docker-compose.yml picks the subcommand)
+# and `ros1` on top of it for the ROS 1 bridge, which needs Debian's ROS packages.
+FROM python:3.11-slim-bookworm AS rlnav
 ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
 WORKDIR /app
 # torch first and pinned: an unpinned torch pulls a multi-GB CUDA build.
@@ -10,6 +11,20 @@ COPY services ./services
 COPY scenarios ./scenarios
 COPY models ./models
 RUN pip install -e .
-RUN useradd --create-home rlnav && mkdir -p /data && chown rlnav /data
+# uid 1000: the owner a Compose secret or certificate from the host must have (bind mounts keep it).
+# /models holds the shipped model; Docker copies it into the empty models volume on first use, and
+# the trainer's best model replaces it there.
+RUN useradd --uid 1000 --create-home rlnav && mkdir -p /data /models \
+    && cp models/dqn_default.rlnav /models/dqn.rlnav && chown -R rlnav /data /models
 USER rlnav
 ENTRYPOINT ["rlnav"]
+
+FROM rlnav AS ros1
+USER root
+# the ROS lines of the test machine's package list (roscore, rospy, the messages, python3-venv)
+COPY .ci/system-packages.txt /tmp/
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends $(grep -E '^(ros-|python3-)' /tmp/system-packages.txt | cut -d' ' -f1) \
+    && rm -rf /var/lib/apt/lists/* /tmp/system-packages.txt
+RUN python -m services.bridges.rosenv && chown -R rlnav /app/.venv-ros
+USER rlnav

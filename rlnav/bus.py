@@ -329,10 +329,11 @@ class Bus:
         return events
 
 
-def run_router(listen=(DEFAULT_ENDPOINT,), stop: threading.Event | None = None) -> None:
-    """A Zenoh router in this process (a zenoh-python session in router mode) until ``stop`` is set."""
-    session = zenoh.open(make_config(connect=(), listen=listen, mode="router"))
-    log.info(f"router listening on {', '.join(listen)}")
+def run_router(listen=(DEFAULT_ENDPOINT,), stop: threading.Event | None = None, connect=()) -> None:
+    """A Zenoh router in this process (a zenoh-python session in router mode) until ``stop`` is set,
+    linked to the routers of ``connect``."""
+    session = zenoh.open(make_config(connect=connect, listen=listen, mode="router"))
+    log.info(f"router listening on {', '.join(listen)}" + (f", linked to {', '.join(connect)}" if connect else ""))
     try:
         while not (stop and stop.is_set()):
             time.sleep(0.2)

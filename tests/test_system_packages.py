@@ -65,6 +65,11 @@ def test_a_missing_package_stops_with_one_line_naming_it_and_how_to_get_it(tmp_d
     assert "dpkg " not in lines[0].replace("dpkg-", "")
 
 
+def test_a_command_on_path_stands_for_its_package(tmp_dir):
+    r = run_script(tmp_dir, ["rlnav-no-such-package bash"])
+    assert (r.returncode, r.stderr) == (0, "")
+
+
 def test_without_apt_get_it_says_so_in_one_line(tmp_dir):
     r = run_script(tmp_dir, ["rlnav-no-such-package"], tools=[t for t in TOOLS if t != "apt-get"])
     assert r.returncode == 1
