@@ -31,12 +31,14 @@ class RobotKeys:
         self.odom = f"{k}/odom"                     # Odometry, from the sim or a bridge
         self.plan = f"{k}/plan"                     # Path, from the sim or a bridge
         self.goal = f"{k}/goal"                     # PoseStamped; anyone may send a new goal
+        self.cancel = f"{k}/goal/cancel"            # {"stamp"}: drop the plan and goals, stop (an action's cancel)
         self.cmd_vel = f"{k}/cmd_vel"               # Twist, from the planner
         self.episode = f"{k}/episode"               # episode events, from the sim
         self.estop = f"{k}/estop"                   # {"stop": bool}, from the dashboard or an operator
         self.truth = f"{k}/truth"                   # ground truth, from the sim only
         self.goal_status = f"{k}/goal_status"       # a planner's goal status, forwarded by the bridges
         self.planner_state = f"{k}/planner/state"
+        self.planner_local = f"{k}/planner/local"   # what the planner sees and chose, for RViz (5 Hz)
         self.sim_status = f"{k}/sim/status"
         self.bridge_status = f"{k}/bridge/status"
 

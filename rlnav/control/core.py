@@ -221,6 +221,28 @@ class PlannerCore:
         self.plan = pts
         self.plugin.set_plan(pts, self.goals[self.goal_checker.index:])
 
+    def clear_plan(self) -> None:
+        """No plan and no goals (a cancelled goal): the robot stops and waits, ``idle``."""
+        self.plan, self.goals = None, []
+        self.goal_checker.set_goals([])
+        self.reset()
+
+    def local_plan(self, pose, horizon: float = 1.5, dt: float = 0.1) -> np.ndarray:
+        """Where the robot is headed, as (N, 2) points: the plugin's own local plan where it keeps one
+        (TEB's band), else the arc the last command drives over ``horizon`` seconds."""
+        band = self.plugin.local_plan()
+        if band is not None and len(band):
+            return np.asarray(band, dtype=float)[:, :2]
+        x, y, yaw = map(float, pose)
+        v, w = self.last_cmd
+        t = np.arange(0.0, horizon + 1e-9, dt)
+        th = yaw + w * t
+        if abs(w) < 1e-6:
+            xs, ys = x + v * t * math.cos(yaw), y + v * t * math.sin(yaw)
+        else:
+            xs, ys = x + v / w * (np.sin(th) - math.sin(yaw)), y - v / w * (np.cos(th) - math.cos(yaw))
+        return np.column_stack([np.broadcast_to(xs, t.shape), np.broadcast_to(ys, t.shape)])
+
     def reset(self) -> None:
         self.plugin.reset()
         self.progress.reset()

@@ -96,6 +96,10 @@ class LocalPlanner(abc.ABC):
     def compute_velocity(self, pose, velocity, scan: Scan) -> tuple[float, float]:
         """(v, w) for the robot at ``pose`` (x, y, yaw) moving at ``velocity`` (v, w), seeing ``scan``."""
 
+    def local_plan(self):
+        """The poses (N, >= 2: x, y[, yaw]) the plugin last planned to drive through, None if it keeps none."""
+        return None
+
     def load_model(self, data) -> None:
         """New weights while running; ValueError for a plugin without a model, or weights that do not
         fit the running one (which then stays)."""

@@ -321,6 +321,9 @@ class TEBPlanner(LocalPlanner):
         w = wrap_angle(d[2]) / dT[0]
         return prof.clamp(v, w)
 
+    def local_plan(self):
+        return self.prev_band
+
     def _init_band(self, seed_xy, yaw0, yaw_goal):
         p = self.params
         length = path_length(seed_xy)

@@ -13,7 +13,8 @@ from rlnav.log import log
 class Bridge:
     """What both bridges share. The ROS -> rlnav half maps ROS messages onto the robot's rlnav keys;
     the rlnav -> ROS half turns the planner's commands and state into ROS and runs the watchdog.
-    A bridge provides ``bus``, ``keys``, ``core`` (a core.BridgeCore), ``lock``, ``name``,
+    A bridge provides ``bus``, ``keys``, ``core`` (a core.BridgeCore), ``goal_planner`` (a
+    navigate.GoalPlanner), ``lock``, ``name``,
     ``send(v, w)`` (a velocity command to the robot), ``publish_status(change)`` (a goal-status change
     to ROS, None for none) and ``extra_status()``."""
 
@@ -42,10 +43,13 @@ class Bridge:
         return handle
 
     def on_scan(self, m) -> None:
-        self.bus.put(self.keys.scan, msg.encode_scan(self.core.mapper.scan(m)))
+        s = self.core.scan = self.core.mapper.scan(m)
+        self.bus.put(self.keys.scan, msg.encode_scan(s))
+        self.publish_status(self.core.contact(s, time.monotonic()))
 
     def on_odom(self, m) -> None:
-        self.bus.put(self.keys.odom, msg.encode_odom(self.core.mapper.odom(m)))
+        o = self.core.odom = self.core.mapper.odom(m)
+        self.bus.put(self.keys.odom, msg.encode_odom(o))
 
     def on_plan(self, m) -> None:
         self.publish_status(self.core.set_plan(m, time.monotonic()))
@@ -54,6 +58,25 @@ class Bridge:
     def on_goal(self, m) -> None:
         self.publish_status(self.core.set_goal(m, time.monotonic()))
         self.publish_plan_goal()
+
+    def navigate(self, m, own_plan: bool) -> str | None:
+        """An action's goal (geometry_msgs/PoseStamped ``m``), under the lock: with ``own_plan`` the
+        bridge plans the path itself (services/bridges/navigate.py). MappingError (bad input: reject)
+        or NoPathError (no path: abort) leave the goal followed as it was."""
+        now = time.monotonic()
+        frame, x, y, _, stamp = self.core.mapper.goal(m)
+        plan = self.goal_planner.plan(frame, x, y) if own_plan else None
+        change = self.core.set_goal(m, now)
+        if plan is not None:
+            self.core.set_own_plan(*plan, stamp)
+        self.publish_plan_goal()
+        return change
+
+    def cancel_goal(self) -> str | None:
+        """Under the lock: the goal dropped here and in the planner, which stops the robot."""
+        self.core.clear_goal()
+        self.bus.put(self.keys.cancel, msg.pack({"stamp": time.time()}), urgent=True)
+        return self.core.tracker.cancel()
 
     def publish_plan_goal(self) -> None:
         path, goal = self.core.plan_goal_in_odom()
@@ -70,9 +93,11 @@ class Bridge:
             v, w = self.core.command(t, time.monotonic())
         self.send(v, w)
 
-    def on_planner_status(self, key, status: str) -> None:
+    def on_planner_status(self, key, status) -> None:
+        """``status``: a word, or ``(status, reason)`` (core.decode_status_reason)."""
+        status, reason = status if isinstance(status, tuple) else (status, None)
         with self.lock:
-            change = self.core.tracker.planner(status, time.monotonic())
+            change = self.core.tracker.planner(status, time.monotonic(), reason)
         self.publish_status(change)
 
     def tick(self) -> None:

@@ -11,7 +11,7 @@ import argparse
 
 from rlnav.bus import add_bus_args
 from rlnav.profile import PROFILES
-from services.bridges.core import CMD_TIMEOUT_S, ROS2_LAYOUTS
+from services.bridges.core import CMD_TIMEOUT_S, GOAL_TIMEOUT_S, ROS2_LAYOUTS
 
 
 
@@ -36,6 +36,8 @@ def _common(p: argparse.ArgumentParser, plan_topic: str, goal_topic: str) -> Non
     p.add_argument("--tf-topic", default="/tf", help="where map -> odom is read when a plan comes in the map frame")
     p.add_argument("--status-topic", default="/rlnav/goal_status",
                    help="the planner's goal status (active, reached, failed) as std_msgs/String")
+    p.add_argument("--goal-timeout", type=float, default=GOAL_TIMEOUT_S,
+                   help="seconds after which a goal not reached has failed")
     p.add_argument("--node-name", default="rlnav_bridge")
 
 
@@ -46,6 +48,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     _common(r1, plan_topic="/move_base/NavfnROS/plan", goal_topic="/move_base_simple/goal")
     r1.add_argument("--master-check", type=float, default=1.0,
                     help="seconds between checks that the ROS master is the one registered with")
+    r1.add_argument("--move-base", action=argparse.BooleanOptionalAction, default=True,
+                    help="serve move_base's action (move_base_msgs/MoveBaseAction); off where move_base runs")
+    r1.add_argument("--action-name", default="move_base", help="the action's name")
+    r1.add_argument("--map-topic", default="/map",
+                    help="nav_msgs/OccupancyGrid the action's goals are planned on (navfn); none: a straight line")
+    r1.add_argument("--global-plan-topic", default="/rlnav/global_plan",
+                    help="the path the bridge planned for the action's goal, nav_msgs/Path (latched)")
+    r1.add_argument("--local-plan-topic", default="/rlnav/local_plan", help="the planner's local plan, nav_msgs/Path")
+    r1.add_argument("--markers-topic", default="/rlnav/markers",
+                    help="visualization_msgs/MarkerArray: scan, the planner's obstacles, its command")
     r2 = sub.add_parser("ros2", help="CDR over Zenoh (zenoh-bridge-ros2dds or rmw_zenoh), e.g. Nav2 on Jazzy")
     _common(r2, plan_topic="/plan", goal_topic="/goal_pose")
     r2.add_argument("--layout", choices=ROS2_LAYOUTS, default=ROS2_LAYOUTS[0], help="how ROS 2 topics map to Zenoh keys")

@@ -26,6 +26,7 @@ REPUBLISH_S = 1.0          # plan and goal: 1 Hz and on change (Zenoh does not l
 CMD_TIMEOUT_S = 0.5        # no cmd_vel from the planner for this long: the bridge stops the robot itself
 # ROS 2 key layouts (services/bridges/ros2/wire.py), the first the default
 ROS2_LAYOUTS = ("zenoh-bridge-ros2dds", "rmw_zenoh")
+GOAL_TIMEOUT_S = 300.0     # a goal not reached in this long has failed (timeout)
 STOP_REPEAT_S = 1.0        # ... and keeps sending zeros this long, then leaves /cmd_vel to others (teleop)
 
 
@@ -41,6 +42,7 @@ class BridgeConfig:
     scan_frames: tuple[str, ...] = ()        # accepted LaserScan frames; empty: any (the scan is the robot's)
     max_nan_fraction: float = 0.25           # a scan with more NaN beams than this is a faulty sensor: dropped
     cmd_timeout: float = CMD_TIMEOUT_S       # planner silent this long: the bridge sends zeros itself
+    goal_timeout: float = GOAL_TIMEOUT_S     # a goal active this long has failed
     profile: RobotProfile = field(default_factory=lambda: get_profile("turtlebot3_burger"))
 
 
@@ -48,7 +50,7 @@ def config_from_args(args) -> BridgeConfig:
     """The options of ``rlnav bridge ros1|ros2`` (services/bridges/cli.py) as a config."""
     return BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame, scan_frames=tuple(args.scan_frame),
                         max_nan_fraction=args.max_nan_fraction, cmd_timeout=args.cmd_timeout,
-                        profile=get_profile(args.profile))
+                        goal_timeout=getattr(args, "goal_timeout", GOAL_TIMEOUT_S), profile=get_profile(args.profile))
 
 
 def norm_frame(f: str) -> str:
@@ -119,6 +121,19 @@ class Mapper:
                                    "on /tf, none seen yet")
             return self.map_to_odom.inverse().apply(pts)
         raise MappingError(f"frame {frame!r} is neither {self.cfg.odom_frame!r} nor {self.cfg.map_frame!r}")
+
+    def from_odom(self, frame: str, pts: np.ndarray) -> np.ndarray:
+        """Points in odom's frame moved into ``frame`` (odom's or the map's), the inverse of to_odom."""
+        f = norm_frame(frame)
+        if f == norm_frame(self.cfg.odom_frame):
+            return np.asarray(pts, dtype=float).reshape(-1, 2)
+        self.to_odom(frame, np.zeros((1, 2)))      # the same refusal for a frame we cannot map
+        return self.map_to_odom.apply(pts)
+
+    def yaw_from_odom(self, frame: str, yaw: float) -> float:
+        if norm_frame(frame) == norm_frame(self.cfg.map_frame) and self.map_to_odom is not None:
+            return wrap_angle(yaw + self.map_to_odom.yaw)
+        return yaw
 
     def yaw_to_odom(self, frame: str, yaw: float) -> float:
         if norm_frame(frame) == norm_frame(self.cfg.map_frame) and self.map_to_odom is not None:
@@ -215,7 +230,9 @@ class BridgeCore:
         self.last_cmd_at = -math.inf
         self.dropped: dict[str, int] = {}
         self.forwarded: dict[str, int] = {}
-        self.tracker = GoalTracker()
+        self.tracker = GoalTracker(cfg.goal_timeout)
+        self.odom: Odom | None = None           # the latest odometry, for feedback
+        self.scan: Scan | None = None           # the latest scan, for RViz
         self._plan_end: np.ndarray | None = None
 
     def drop(self, topic: str) -> int:
@@ -265,6 +282,25 @@ class BridgeCore:
         self.last_plan_goal_pub = -math.inf
         return self.tracker.new_goal(now)
 
+    def set_own_plan(self, frame: str, pts: np.ndarray, stamp: float) -> None:
+        """A plan the bridge made itself (an action's goal with no global planner on the robot)."""
+        self.plan = (frame, np.asarray(pts, dtype=float), stamp)
+        self._plan_end = self.plan[1][-1]
+        self.last_plan_goal_pub = -math.inf
+
+    def clear_goal(self) -> None:
+        """No plan, no goal: nothing is republished (a cancelled goal)."""
+        self.plan = self.goal = self._plan_end = None
+
+    def contact(self, scan: Scan, now: float) -> str | None:
+        """A return inside the robot's radius while a goal is active: a collision, the goal failed."""
+        r = scan.ranges[np.isfinite(scan.ranges)]
+        radius = self.cfg.profile.radius
+        if self.tracker.state != "active" or not r.size or r.min() >= radius:
+            return None
+        return self.tracker.fail(f"collision: an obstacle {r.min():.3f} m from the scan's centre, inside "
+                                 f"the robot's {radius:g} m radius", now)
+
     def republish_due(self, now: float) -> bool:
         if now - self.last_plan_goal_pub >= REPUBLISH_S and (self.plan is not None or self.goal is not None):
             self.last_plan_goal_pub = now
@@ -287,6 +323,36 @@ class BridgeCore:
         return t <= silent <= t + STOP_REPEAT_S and self.last_cmd_at > -math.inf
 
 
+def decode_status_reason(payload: bytes) -> tuple[str, str | None]:
+    """``(status, reason)`` of ``goal_status`` (its ``reason``) or ``planner/state`` (its ``last_error``)."""
+    m = unpack(payload)
+    reason = m.get("reason") or m.get("last_error") or None
+    return decode_status(payload), reason if isinstance(reason, str) else None
+
+
+MAX_LOCAL_POINTS = 5000
+
+
+def decode_local(payload: bytes) -> dict:
+    """``rlnav/<robot>/planner/local``, checked: pose [x, y, yaw], cmd [v, w], status, frame_id, stamp,
+    and the (N, 2) arrays plan and obstacles (finite, at most MAX_LOCAL_POINTS each)."""
+    m = unpack(payload)
+    try:
+        out = {"pose": np.asarray(m["pose"], dtype=float).reshape(3), "cmd": np.asarray(m["cmd"], dtype=float).reshape(2),
+               "status": str(m.get("status", "")), "frame_id": str(m.get("frame_id") or "odom"),
+               "stamp": float(m["stamp"])}
+        for k in ("plan", "obstacles"):
+            a = np.asarray(m.get(k) or np.zeros((0, 2)), dtype=float)
+            if a.ndim != 2 or a.shape[1] != 2 or len(a) > MAX_LOCAL_POINTS:
+                raise MappingError(f"planner/local: {k} is not a list of at most {MAX_LOCAL_POINTS} [x, y]")
+            out[k] = a
+    except (KeyError, TypeError, ValueError) as e:
+        raise MappingError(f"planner/local: {e}") from None
+    if not all(np.isfinite(v).all() for v in (out["pose"], out["cmd"], out["plan"], out["obstacles"], out["stamp"])):
+        raise MappingError("planner/local: non-finite values")
+    return out
+
+
 def decode_status(payload: bytes) -> str:
     """The ``status`` word of ``rlnav/<robot>/goal_status`` or ``rlnav/<robot>/planner/state`` (msgpack maps)."""
     status = unpack(payload).get("status")
@@ -300,36 +366,46 @@ class GoalTracker:
     arrived (``reached``), gives up (``failed``: a plugin error, or a ``failed`` on goal_status), or the
     goal has been active longer than ``timeout_s`` (``failed``). Returns each change once."""
 
-    FAILED = ("failed", "plugin_error", "aborted")
+    FAILED = ("failed", "plugin_error", "aborted", "no_plan")
 
-    def __init__(self, timeout_s: float = 300.0, grace_s: float = 1.0):
+    def __init__(self, timeout_s: float = GOAL_TIMEOUT_S, grace_s: float = 1.0):
         self.timeout_s = timeout_s
         # The planner's state comes at 2 Hz: one sent before it had the new goal must not end it.
         self.grace_s = grace_s
         self.state: str | None = None
+        self.reason: str | None = None    # why it failed, for the action's status text
         self.since = -math.inf
+        self._said: str | None = None     # the planner's last reason, which may come before its status
 
-    def _set(self, state: str) -> str | None:
+    def _set(self, state: str, reason: str | None = None) -> str | None:
         if state == self.state:
             return None
-        self.state = state
+        self.state, self.reason = state, reason
         return state
 
     def new_goal(self, now: float) -> str | None:
         self.since = now
-        self.state = None
+        self.state = self._said = None
         return self._set("active")
 
-    def planner(self, status: str, now: float) -> str | None:
+    def fail(self, reason: str, now: float) -> str | None:
+        return self._set("failed", reason) if self.state == "active" else None
+
+    def cancel(self) -> str | None:
+        return self._set("canceled") if self.state == "active" else None
+
+    def planner(self, status: str, now: float, reason: str | None = None) -> str | None:
         if self.state != "active" or now - self.since < self.grace_s:
             return None
+        if reason and status in self.FAILED:
+            self._said = reason
         if status in ("arrived", "reached"):
             return self._set("reached")
         if status in self.FAILED:
-            return self._set("failed")
+            return self._set("failed", f"{status}: {self._said or reason or 'the planner gave up'}")
         return None
 
     def tick(self, now: float) -> str | None:
         if self.state == "active" and now - self.since > self.timeout_s:
-            return self._set("failed")
+            return self._set("failed", f"timeout: the goal was not reached in {self.timeout_s:g} s")
         return None

@@ -23,6 +23,11 @@ and goals, :class:`GoalHandler`; this file only moves messages.
   ``--replan-period`` seconds of the clock the states are on. Goals that cannot be reached stop the
   robot with the status ``no_plan``, said once on ``goal_status`` and in one line on stdout.
 - ``rlnav/<robot>/estop``: msgpack ``{"stop": bool}``.
+- ``rlnav/<robot>/goal/cancel`` (a bridge's action cancel): the plan and goals are dropped and the
+  robot stops (``idle``) until the next plan or goal.
+- ``rlnav/<robot>/planner/local`` (5 Hz): what it sees and chose, for RViz through the bridges: the
+  pose, the command, the local plan (:meth:`PlannerCore.local_plan`) and the obstacles (the costmap's
+  marks when replanning, else the scan's returns).
 """
 
 from __future__ import annotations
@@ -33,19 +38,23 @@ import sys
 import threading
 import time
 
+import numpy as np
+
 from rlnav import messages as msg
 from rlnav.bus import Bus, add_bus_args
 from rlnav.profile import PROFILES, get_profile
 from rlnav.protocol import RobotKeys, TrainerKeys
 from rlnav.runtime import stop_on_signals
 from rlnav.control.core import PlannerCore
-from rlnav.control.plugin import PLUGINS
+from rlnav.control.plugin import PLUGINS, scan_points_world
 from rlnav.control.goals import GoalHandler, RunStart
 from rlnav import global_planner
 from rlnav.log import log
 
 STATE_PERIOD_S = 0.5          # planner/state at 2 Hz
 LOCKSTEP_ASK_S = 0.5          # lockstep: with nothing to answer this long, ask the sim for its latest state
+LOCAL_PERIOD_S = 0.2          # planner/local at 5 Hz
+MAX_LOCAL_OBSTACLES = 2000    # points of planner/local's obstacles, at most
 STOP_LEAD_S = 0.05            # real time: the stale stop is sent this long before the data turns stale_after old
 
 
@@ -67,13 +76,14 @@ class PlannerNode:
         self.scan_rx = self.odom_rx = -math.inf      # monotonic arrival times
         self.answered: tuple[float, bytes] | None = None   # lockstep: (state stamp, the command sent)
         self.weights_loaded = self.weights_refused = 0
-        self.last_state = -math.inf
+        self.last_state = self.last_local = -math.inf
         self.cmds = 0
         k = self.keys
         # scan and odom carry their arrival times: their age counts from there, not from when we poll
         self.boxes = {name: bus.inbox(key, maxsize=n, stamped=name in ("scan", "odom")) for name, key, n in (
             ("plan", k.plan, 4), ("goal", k.goal, 4), ("odom", k.odom, 8), ("scan", k.scan, 8),
-            ("episode", k.episode, 16), ("estop", k.estop, 8), ("weights", TrainerKeys.weights, 2))}
+            ("episode", k.episode, 16), ("estop", k.estop, 8), ("cancel", k.cancel, 4),
+            ("weights", TrainerKeys.weights, 2))}
 
     # ------------------------------------------------------------ inputs
 
@@ -105,6 +115,8 @@ class PlannerNode:
                 self.bus.count_drop(key, e)
         for key, payload in b["episode"].drain():
             self.take_episode(key, payload)
+        if b["cancel"].drain():
+            self.cancel()
         for key, payload in b["plan"].drain():
             p = self._decode(key, payload, msg.decode_path)
             if p is not None:
@@ -122,6 +134,14 @@ class PlannerNode:
             with self.cv:
                 self.stale_at = min(self.scan_rx, self.odom_rx) + self.core.p.stale_after - self.stop_lead
                 self.cv.notify()
+
+    def cancel(self) -> None:
+        """Drop the plan and goals; the same plan or goal sent again is then taken afresh."""
+        g = self.goals
+        self.core.clear_plan()
+        g.followed = g.goal = None
+        g.replanner.reset()
+        log.info("planner: goal cancelled")
 
     def take_episode(self, key, payload) -> None:
         e = self._decode(key, payload, msg.decode_episode)
@@ -258,6 +278,27 @@ class PlannerNode:
             "stale_stop_late_s": round(self.stale_stop_late, 4),
             "lockstep": self.lockstep, "replan": self.goals.replan, "stamp": time.time()}))
 
+    def publish_local(self) -> None:
+        """planner/local, at most every LOCAL_PERIOD_S: nothing before odom and scan are in."""
+        now = time.monotonic()
+        o, s = self.odom, self.scan
+        if now - self.last_local < LOCAL_PERIOD_S or o is None or s is None:
+            return
+        self.last_local = now
+        pose = (o.x, o.y, o.yaw)
+        cm = self.goals.costmap
+        if self.goals.replan and cm.corner is not None:
+            obst = (np.argwhere(cm.marks) + 0.5) * cm.res + cm.origin
+        else:
+            obst = scan_points_world(s, pose)
+        if len(obst) > MAX_LOCAL_OBSTACLES:
+            obst = obst[np.linspace(0, len(obst) - 1, MAX_LOCAL_OBSTACLES).astype(int)]
+        c = self.core
+        self.bus.put(self.keys.planner_local, msg.pack({
+            "stamp": o.stamp, "frame_id": o.frame_id, "pose": list(pose), "cmd": list(c.last_cmd),
+            "status": c.status, "plan": np.round(c.local_plan(pose), 4).tolist(),
+            "obstacles": np.round(obst, 3).tolist()}))
+
     # ------------------------------------------------------------ loops
 
     def run(self, stop) -> None:
@@ -274,6 +315,7 @@ class PlannerNode:
             self.poll(**{kind: self.boxes[kind].get(timeout=0.02)})
             if self.answer():
                 waited_from = time.monotonic()
+                self.publish_local()
             elif time.monotonic() - waited_from >= LOCKSTEP_ASK_S:
                 self.ask_latest()
                 waited_from = time.monotonic()
@@ -289,6 +331,7 @@ class PlannerNode:
                 v, w, _ = self.decide()
                 self.publish(v, w)
                 self.publish_state()
+                self.publish_local()
                 next_tick += self.period
                 delay = next_tick - time.monotonic()
                 if delay > 0:
