@@ -92,7 +92,7 @@ CLIENT = textwrap.dedent("""
         mk.ns for mk in m.markers if mk.points or mk.type in (mk.ARROW, mk.TEXT_VIEW_FACING)))
     clients = [actionlib.SimpleActionClient("move_base", MoveBaseAction) for _ in range(2)]
     assert all(c.wait_for_server(rospy.Duration(60)) for c in clients)
-    end = time.monotonic() + 60
+    end = time.monotonic() + float(sys.argv[2])
     while not seen["local_plan"] and time.monotonic() < end:   # the planner has the robot's odom and scan
         time.sleep(0.05)
     def goal(x, y, frame="odom", yaw=0.0):
@@ -121,6 +121,8 @@ CLIENT = textwrap.dedent("""
             report(name, a, t0)
             b.wait_for_result(rospy.Duration(step["wait"]))
             report(name + "_new", b, t0)
+        elif step["kind"] == "sleep":
+            time.sleep(step["s"])
         elif step["kind"] == "map":        # as map_server: a grid of 0.05 m cells, walls 100
             m = OccupancyGrid()
             m.header.frame_id, m.header.stamp = "odom", rospy.Time.now()
@@ -150,8 +152,9 @@ CLIENT = textwrap.dedent("""
 """)
 
 
-def run_client(procs, python, env, steps, timeout) -> tuple[dict, dict, str]:
-    client = start_py(procs, python, ["-c", CLIENT, json.dumps(steps)], env)
+def run_client(procs, python, env, steps, timeout, ready_s=60.0) -> tuple[dict, dict, str]:
+    """``ready_s``: how long the client waits for the planner's first local plan before its steps."""
+    client = start_py(procs, python, ["-c", CLIENT, json.dumps(steps), str(ready_s)], env)
     try:
         out, _ = client.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -226,3 +229,28 @@ def test_move_base_unreachable_goal_is_aborted_with_its_reason(procs, router, ro
     assert plan[-1] == [0.8, 1.0] and all(x < 1.5 - 0.105 for x, _ in plan), plan
     assert {"scan", "obstacles", "action", "action_text"} <= set(seen["markers"]), seen
     assert bridge.poll() is None and planner.poll() is None
+
+
+@pytest.mark.slow
+def test_move_base_action_drives_the_pybullet_robot_through_scn1b(procs, router, roscore, ros_python, tmp_path):
+    """The PyBullet stand-in publishing no plan nor goal (map -> odom on /tf): an actionlib goal in
+    map, the straight path made by the bridge, TEB in lockstep around the box: SUCCEEDED, and the
+    world says reached."""
+    out_file = tmp_path / "outcome.json"
+    procs.start("bridge", "ros1", "--connect", router, "--profile", "burger_sim", "--cmd-timeout", "60",
+                env=roscore.env)
+    robot = start_py(procs, ros_python, ["-m", "services.bridges.ros1.standin", "--scenario", "scn1b", "--no-goal",
+                                         "--map-offset", "0.5", "-0.3", "0.0", "--lockstep", "--idle-repeat", "2",
+                                         "--outcome-file", str(out_file)], roscore.env)
+    procs.start("planner", "--planner", "teb", "--lockstep", "--profile", "burger_sim", "--connect", router)
+    steps = [{"name": "sleep", "kind": "sleep", "s": 3.0},      # the robot's odom repeats every 2 s until then
+             {"name": "scn1b", "kind": "goal", "at": [4.0, 0.0], "kw": {"frame": "map"}, "wait": 240}]
+    res, seen, out = run_client(procs, ros_python, roscore.env, steps, 280, ready_s=0.0)
+    r = res.get("scn1b")
+    assert r is not None and r["state"] == "SUCCEEDED", (r, out[-3000:])
+    robot.wait(30)
+    world = json.loads(out_file.read_text())
+    assert world["outcome"] == "reached", world
+    assert seen["global_plan"] and seen["global_plan"][-1][-1] == [4.0, 0.0], seen["global_plan"][-1:]
+    print(f"scn1b through move_base: {r['state']} after {r['s']} s; world: {world['outcome']} in "
+          f"{world['time_s']:.1f} s, path {world['path_length_m']:.2f} m, min clearance {world['min_clearance_m']:.3f} m")

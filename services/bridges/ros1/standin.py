@@ -67,6 +67,8 @@ def main(argv=None) -> int:
     p.add_argument("--idle-repeat", type=float, default=IDLE_REPEAT_S,
                    help="lockstep: seconds without a command before odom and scan are sent again")
     p.add_argument("--no-plan", action="store_true", help="publish only the goal (no global plan)")
+    p.add_argument("--no-goal", action="store_true",
+                   help="publish neither plan nor goal: they come through the move_base action")
     p.add_argument("--outcome-file", default=None)
     args = p.parse_args(argv)
 
@@ -81,8 +83,9 @@ def main(argv=None) -> int:
 
     pub_scan = rospy.Publisher("/scan", LaserScan, queue_size=1)
     pub_odom = rospy.Publisher("/odom", Odometry, queue_size=1)
-    pub_plan = rospy.Publisher(args.plan_topic, Path, queue_size=1, latch=True)
-    pub_goal = rospy.Publisher(args.goal_topic, PoseStamped, queue_size=1, latch=True)
+    if not args.no_goal:   # a plan publisher tells the bridge's action that the robot plans itself
+        pub_plan = rospy.Publisher(args.plan_topic, Path, queue_size=1, latch=True)
+        pub_goal = rospy.Publisher(args.goal_topic, PoseStamped, queue_size=1, latch=True)
     pub_tf = rospy.Publisher("/tf", TFMessage, queue_size=4)
     cmd = {"v": 0.0, "w": 0.0, "at": -math.inf, "n": 0}
     new_cmd = threading.Event()
@@ -95,6 +98,8 @@ def main(argv=None) -> int:
 
     def publish_plan_goal(now):
         # The world's frame is map; with no offset map and odom coincide and we say odom.
+        if args.no_goal:
+            return
         gx, gy = world.goal
         if not args.no_plan:
             poses = [PoseStamped(header=header(now, plan_frame), pose=Pose(Point(x, y, 0.0), quat(0.0)))
