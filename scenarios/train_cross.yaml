@@ -5,6 +5,7 @@ robot: {start: [-3.9, [-0.5, 0.5], [-1.2, 1.2]]}
 goals: [[[6.0, 11.0], [-1.5, 1.5]]]
 goal_tolerance: 0.2
 global_planner: straight
+replan: false                 # the paper's kind: the global path stays fixed
 obstacles:
   - size: [1.0, 3.0, 1.0]
     position: [[-0.5, 4.0], [-2.5, 2.5]]

@@ -94,6 +94,7 @@ class EnvConfig:
     dt: float = 0.1
     lidar_model: str = "analytic"
     replan: bool = False          # replan the path on a rolling costmap of the lidar, as the planner does
+                                  # (not where the scenario file says ``replan: false``)
 
     def to_dict(self) -> dict:
         return {"scenario": self.scenario, "profile": self.profile, "actions": self.actions,
@@ -194,7 +195,7 @@ class NavCore:
         self.pose, self.vel = (o.x, o.y, o.yaw), (o.v, o.w)
         self.scan = self._scan()
         self.replanned = False
-        if self.replanner is not None:
+        if self.replanner is not None and self.scenario.replan:     # a file may keep its path fixed
             e = self.encoder
             plan = self.replanner.step(self.world.t, self.pose, self.scan, e.plan, e.goals[e.goal_index:])
             if plan is not None:
