@@ -15,7 +15,7 @@ def parse(*argv, command="train"):
     return build_parser(command).parse_args([command, *argv])
 
 
-@pytest.mark.parametrize("name", ["paper", "default"])
+@pytest.mark.parametrize("name", ["paper", "default", "walls"])
 def test_presets_round_trip_through_their_plain_form(name):
     cfg = preset(name)
     assert TrainConfig.from_dict(cfg.to_dict()) == cfg
@@ -58,6 +58,8 @@ def test_a_stage_is_a_comma_list_and_stages_are_separated_by_spaces():
     cfg = config.apply_overrides(preset("paper"), ["curriculum.stages=train_near,train_cross train_stage2"])
     assert cfg.curriculum.stages == ("train_near,train_cross", "train_stage2")
     assert preset("default").curriculum.stages == (config.MIXED_STAGE,) and "," in config.MIXED_STAGE
+    assert preset("walls").curriculum.stages == (config.WALLS_STAGE,)
+    assert preset("walls").evaluation.stage == config.WALLS_VALIDATION and ":val" in config.WALLS_VALIDATION
 
 
 def test_a_yaml_file_is_a_configuration(tmp_path):
@@ -73,7 +75,7 @@ def test_a_yaml_file_is_a_configuration(tmp_path):
     f.write_text("algorithm: {lr: fast}\n")
     with pytest.raises(ValueError, match="mine.yaml: algorithm: lr: expected float, got 'fast'"):
         config.load(str(f))
-    with pytest.raises(ValueError, match="known: paper, default, or a .yaml file"):
+    with pytest.raises(ValueError, match="known: paper, default, walls, or a .yaml file"):
         config.load("nosuch")
 
 
@@ -91,3 +93,11 @@ def test_help_config_lists_every_field_with_its_doc_and_value(capsys):
     assert "algorithm.lr" in out and "Adam learning rate" in out and "[paper: 0.001]" in out
     assert config.from_command_line(parse("--set", "lr=x"), "rlnav train") == 2
     assert "rlnav train: lr: could not convert" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("field, stage", [("curriculum.stages", "rooms:train corridor:test"),
+                                          ("evaluation.stage", "rooms:val,barn_mapped:test")])
+def test_a_configuration_never_trains_or_chooses_on_test_worlds(field, stage):
+    with pytest.raises(ValueError, match=f"{field}: .*:test is test data"):
+        config.apply_overrides(preset("walls"), [f"{field}={stage}"])
+

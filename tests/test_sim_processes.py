@@ -80,16 +80,15 @@ def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
         assert scans.get(timeout=30) is not None
         for bad in (b"garbage", m.pack([1, 2]), m.pack({"linear": {"x": "a"}, "angular": {"z": 0}})):
             bus.put(keys.cmd_vel, bad)
-        bus.put(keys.cmd_vel, m.encode_twist(m.Twist(float("inf"), 0.0)))  # stops, still a step
-        for _ in range(5):
-            bus.put(keys.cmd_vel, m.encode_twist(m.Twist(0.5, 0.0)))
+        # then commands as a lockstep client sends them, one per state: each still steps the sim
+        # (commands that arrive together while the sim steps may count as one on a loaded machine)
         got = []
-        end = time.time() + 10
-        while len(got) < 6 and time.time() < end:
-            it = scans.get(timeout=0.5)
-            if it:
-                got.append(m.decode_scan(it[1]).stamp)
-        assert len(set(got)) >= 6
+        for cmd in [m.Twist(float("inf"), 0.0)] + [m.Twist(0.5, 0.0)] * 5:    # inf stops, still a step
+            bus.put(keys.cmd_vel, m.encode_twist(cmd))
+            it = scans.get(timeout=10)
+            assert it is not None
+            got.append(m.decode_scan(it[1]).stamp)
+        assert len(set(got)) == 6
         end = time.time() + 5
         while time.time() < end:
             it = status.get(timeout=1.5)

@@ -221,6 +221,11 @@ class TrainConfig:
                 raise ValueError(f"{name} must be at least 1, got {value}")
         if not self.curriculum.stages:
             raise ValueError("curriculum.stages is empty")
+        # the test split is for the figures reported once every choice is made (docs/worlds.md)
+        for where, stage in [("curriculum.stages", s) for s in self.curriculum.stages] + [("evaluation.stage", self.evaluation.stage)]:
+            test = [item for item in stage.split(",") if item.strip().endswith(":test")]
+            if test:
+                raise ValueError(f"{where}: {', '.join(test)} is test data: train on :train worlds, choose on :val")
 
     def to_dict(self) -> dict:
         return {f.name: _plain(getattr(self, f.name)) for f in dataclasses.fields(self)}
@@ -322,7 +327,39 @@ def default() -> TrainConfig:
                        reward=RewardConfig(path_weight=0.2, clearance_weight=0.1, area_weight=1.0))
 
 
-PRESETS = {"paper": paper, "default": default}
+# The walls' training stage: one generated world of each family in turn (their train split,
+# docs/worlds.md), then the paper-kind files of ``MIXED_STAGE`` (their paths stay fixed, as the paper's
+# do); the model is chosen on the same families' validation worlds, never on a file it trained on.
+FAMILIES = ("open_field", "barn_mapped", "barn_unmapped", "corridor", "rooms")
+WALLS_STAGE = ",".join(f"{f}:train" for f in FAMILIES) + "," + MIXED_STAGE
+WALLS_VALIDATION = ",".join(f"{f}:val" for f in FAMILIES)
+
+
+def walls() -> TrainConfig:
+    """The open-field agent (:func:`default`) made to drive among walls and clutter, each change measured
+    on the families' validation worlds (docs/agents.md, "Among walls"): the path ahead as 6 points 0.3 m
+    apart and 24 lidar sectors in the state; the nav action set (turning in place up to 1.5 rad/s);
+    the path replanned on the lidar's costmap while training, as the planner replans; a progress
+    reward (2 per metre along the path) against a step cost (0.1), without which the agent learned to
+    stand on the path; no end on the heading (a path among walls turns back on itself) and the end at
+    0.12 m of range (1.5 cm from the body: a 0.3 m gap leaves 4.5 cm each side); a 256-128 network and a
+    200,000-transition buffer for the larger state; greedy evaluations every 150 episodes on 25
+    validation worlds."""
+    return TrainConfig(actions="nav", episodes=3000, replan=True,
+                       algorithm=Algorithm(hidden=(256, 128), double=True, n_step=3, huber=True, learning_starts=2000),
+                       replay=Replay(buffer_size=200_000),
+                       exploration=Exploration(eps_decay_episodes=600),
+                       evaluation=Evaluation(eval_every=150, eval_quick=25, eval_episodes=50, eval_seed=0,
+                                             select_margin=0.02, stage=WALLS_VALIDATION),
+                       curriculum=Curriculum(stages=(WALLS_STAGE,)),
+                       encoding=EncodingConfig(goal_features=True, motion_features=True, path_features=True,
+                                               quantise=False, sectors=24, path_points=6, path_spacing=0.3),
+                       reward=RewardConfig(path_weight=0.2, clearance_weight=0.1, area_weight=1.0, too_close=0.12,
+                                           max_angle=4.0, progress_weight=2.0, step_cost=0.1, clearance_range=0.35,
+                                           stall_time=10.0))
+
+
+PRESETS = {"paper": paper, "default": default, "walls": walls}
 
 
 def load(name: str) -> TrainConfig:
