@@ -81,3 +81,20 @@ def test_classical_plugin_passes_through_an_intermediate_goal(plugin):
     world = World(parse_scenario(sc), PROFILES["burger_sim"])
     r = drive(PlannerCore(plugin, PROFILES["burger_sim"]), WorldRobot(world), seed=0)
     assert r.outcome == "reached" and world.goal_index == 2
+
+
+@pytest.mark.parametrize("stage", ["rooms:val", "barn_unmapped:val"])
+def test_the_walls_model_drives_through_doors_and_unmapped_clutter(stage):
+    """models/dqn_walls.rlnav as the trainer's greedy evaluation drives it (the planner core, replanning on
+    the lidar's costmap): the first validation world of rooms (three doors) and of BARN-style clutter
+    that only the lidar sees, to its goal without touching anything."""
+    from rlnav.agent.config import TrainConfig
+    from rlnav.agent.model import ModelFile
+    from services.trainer.evaluation import Evaluator
+    model = ModelFile.load(REPO / "models" / "dqn_walls.rlnav")
+    ev = Evaluator(TrainConfig.from_dict(model.training))
+    try:
+        got = ev.evaluate(model, stage, runs=1)
+    finally:
+        ev.close()
+    assert got["outcomes"] == {"reached": 1}, got

@@ -505,7 +505,8 @@ def run_suite(args, logs: Path | None) -> int:
                                                          "successes": int(r["outcome"] == "reached")}},
                         out / "worst" / f"{planner}_{res['scenario']}_run{r['run']}.png", walls[res["scenario"]])
     cmd = (f"rlnav eval --suite {suite.name} --split {args.split}" + (f" --worlds {args.worlds}" if args.worlds else "")
-           + (f" --runs {args.runs}" if args.runs else "") + f" --seed {args.seed} --profile {args.profile}"
+           + (f" --runs {args.runs}" if args.runs else "") + (f" --planners {args.planners}" if args.planners else "")
+           + (f" --model {args.model}" if args.model else "") + f" --seed {args.seed} --profile {args.profile}"
            + ("" if args.replan is None else " --replan" if args.replan else " --no-replan"))
     table = markdown(rows, pairs)
     md = (f"Command: `{cmd}` ({args.split} split, {len(worlds)} worlds: the first {args.worlds or suite.worlds} "
