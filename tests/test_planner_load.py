@@ -33,6 +33,7 @@ def evaluate(*args) -> None:
     assert p.returncode == 0, p.stdout + p.stderr
 
 
+@pytest.mark.slow     # three evaluations, two of them beside a load: a fault test, minutes long
 def test_teb_evaluation_is_the_same_beside_a_cpu_load(tmp_path):
     """TEB, the slowest plugin (tens of milliseconds a decision, several times that when the cores are
     busy), over a run boundary; and DQN's first runs of scn1b as published."""
