@@ -1,4 +1,4 @@
-"""Every hyper-parameter of a training run, in sections, with the two named configurations.
+"""Every hyper-parameter of a training run, in sections, with the named configurations.
 
 :class:`TrainConfig` holds the run's own fields (agent, seed, episodes, actions, profile) and one
 section per concern: ``algorithm``, ``replay``, ``exploration``, ``evaluation``, ``curriculum``,
@@ -17,6 +17,9 @@ are the paper's.
 
 ``default`` is what measurements chose (docs/agents.md has the figures): the same state, actions and
 network with the "better than the paper" switches that paid off.
+
+``walls`` is the default made to drive among walls and clutter, trained on the world families and
+chosen on their validation worlds (docs/agents.md, "Among walls").
 """
 
 from __future__ import annotations
@@ -340,11 +343,11 @@ def walls() -> TrainConfig:
     on the families' validation worlds (docs/agents.md, "Among walls"): the path ahead as 6 points 0.3 m
     apart and 24 lidar sectors in the state; the nav action set (turning in place up to 1.5 rad/s);
     the path replanned on the lidar's costmap while training, as the planner replans; a progress
-    reward (2 per metre along the path) against a step cost (0.1), without which the agent learned to
-    stand on the path; no end on the heading (a path among walls turns back on itself) and the end at
+    reward (2 per metre along the path) against a step cost (0.1), without which its greedy runs timed
+    out (0 of 25 after 300 episodes; 9 with it); no end on the heading (a path among walls turns back on itself) and the end at
     0.12 m of range (1.5 cm from the body: a 0.3 m gap leaves 4.5 cm each side); a 256-128 network and a
-    200,000-transition buffer for the larger state; greedy evaluations every 150 episodes on 25
-    validation worlds."""
+    200,000-transition buffer for the larger state (chosen, not measured against smaller ones); greedy
+    evaluations every 150 episodes on 25 validation worlds."""
     return TrainConfig(actions="nav", episodes=3000, replan=True,
                        algorithm=Algorithm(hidden=(256, 128), double=True, n_step=3, huber=True, learning_starts=2000),
                        replay=Replay(buffer_size=200_000),
