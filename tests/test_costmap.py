@@ -9,8 +9,8 @@ import pytest
 
 from rlnav import global_planner
 from rlnav.control.core import PlannerCore
-from rlnav.control.costmap import Costmap
-from rlnav.control.goals import NO_PLAN_AFTER_S, GoalHandler, RunStart, plan_on_costmap
+from rlnav.control.costmap import NO_PLAN_AFTER_S, Costmap, plan_on_costmap
+from rlnav.control.goals import GoalHandler, RunStart
 from rlnav.messages import Scan
 from rlnav.profile import PROFILES
 from rlnav.scenario import parse_scenario

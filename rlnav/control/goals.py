@@ -18,7 +18,7 @@ here one :class:`GoalHandler` takes what arrives on the bus and sets the core's 
   through a lethal cell, A* plans again from the robot through the goals left, on the costmap alone:
   the planner holds no static map (the sim sends the plan it made on its walls, not the walls), and
   the lidar sees walls as it sees clutter. A plan that stays clear is kept, so the path does not flip
-  between the two sides of an obstacle at each replan. Replans failing for :data:`NO_PLAN_AFTER_S`
+  between the two sides of an obstacle at each replan. Replans failing for :data:`rlnav.control.costmap.NO_PLAN_AFTER_S`
   in a row set :attr:`GoalHandler.no_plan`: the goals cannot be reached.
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 
 from rlnav import global_planner
 from rlnav.control.core import PlannerCore
-from rlnav.control.costmap import NO_PLAN_AFTER_S, Costmap, Replanner, plan_on_costmap  # noqa: F401
+from rlnav.control.costmap import Costmap, Replanner
 from rlnav.geometry import closest_point_on_path
 from rlnav.messages import MAX_PATH_POSES, Episode, Scan
 

@@ -16,7 +16,7 @@ Two layers over :class:`rlnav.sim.world.World`:
       env = gym.make("rlnav/Navigation-v0", scenario="scn1b", render_mode="rgb_array")
 
 Keywords of the env (and fields of :class:`EnvConfig`): ``scenario`` (a file or a shipped name),
-``profile``, ``actions`` ("paper" | "fine"), ``encoding`` and ``reward`` (dicts of their config fields),
+``profile``, ``actions`` ("paper" | "fine" | "nav"), ``encoding`` and ``reward`` (dicts of their config fields),
 ``lidar`` (dict of :class:`LidarConfig`), ``perturbation`` (dict of :class:`Perturbation`), ``dt``,
 ``lidar_model`` ("analytic" | "pybullet").
 
