@@ -22,6 +22,7 @@ MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
 MAX_MODEL_BYTES = 64 * 1024 * 1024      # a model file (rlnav/trainer/weights), the one bigger payload
 MAX_BEAMS = 8192
 MAX_PATH_POSES = 20000
+MAX_COORD = 1e7     # metres: past any UTM northing; a bigger position is corrupt, and overflows a grid index
 _UNPACK_LIMITS = dict(max_array_len=MAX_PATH_POSES * 2, max_map_len=256, max_str_len=4096,
                       max_bin_len=MAX_BEAMS * 4 * 2, max_ext_len=0)
 
@@ -165,6 +166,13 @@ def _num(d, key, finite=True, default=None) -> float:
     return v
 
 
+def _coord(pos, key) -> float:
+    v = _num(pos, key)
+    if abs(v) > MAX_COORD:
+        raise DecodeError(f"position {key}={v:g} is beyond {MAX_COORD:g} m")
+    return v
+
+
 def _stamp(msg: dict) -> float:
     st = _get(_get(msg, "header"), "stamp")
     sec, nsec = _num(st, "sec"), _num(st, "nanosec")
@@ -268,7 +276,7 @@ def decode_odom(data: bytes) -> Odom:
     run = m.get("run")
     if run is not None and (isinstance(run, bool) or not isinstance(run, int)):
         raise DecodeError("field 'run' is not an integer")
-    return Odom(stamp=_stamp(m), x=_num(pos, "x"), y=_num(pos, "y"),
+    return Odom(stamp=_stamp(m), x=_coord(pos, "x"), y=_coord(pos, "y"),
                 yaw=quat_to_yaw(_get(pose, "orientation")),
                 v=_num(_get(twist, "linear"), "x"), w=_num(_get(twist, "angular"), "z"),
                 frame_id=_frame(m, "odom"), child_frame_id=child, run=run)
@@ -290,7 +298,7 @@ def decode_goal(data: bytes) -> Goal:
     m = unpack(data)
     pose = _get(m, "pose")
     pos = _get(pose, "position")
-    return Goal(stamp=_stamp(m), x=_num(pos, "x"), y=_num(pos, "y"),
+    return Goal(stamp=_stamp(m), x=_coord(pos, "x"), y=_coord(pos, "y"),
                 yaw=quat_to_yaw(_get(pose, "orientation")), frame_id=_frame(m, "odom"))
 
 
@@ -310,7 +318,7 @@ def decode_path(data: bytes) -> Path:
     pts = np.empty((len(poses), 2))
     for i, ps in enumerate(poses):
         pos = _get(_get(ps, "pose"), "position")
-        pts[i] = _num(pos, "x"), _num(pos, "y")
+        pts[i] = _coord(pos, "x"), _coord(pos, "y")
     return Path(stamp=_stamp(m), points=pts, frame_id=_frame(m, "odom"))
 
 

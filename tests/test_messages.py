@@ -67,5 +67,11 @@ def test_huge_and_non_finite_are_refused():
         m.decode_scan(msgpack.packb({"ranges": b"\x00" * (4 * 1_000_000)}))
     with pytest.raises(m.DecodeError):
         m.decode_odom(m.encode_odom(m.Odom(0.0, float("inf"), 0, 0)))
+    for far in (1e308, -2e7):   # finite, but no real pose: a grid index of it overflows
+        for decode, msg in ((m.decode_odom, m.encode_odom(m.Odom(0.0, far, 0, 0))),
+                            (m.decode_goal, m.encode_goal(m.Goal(0.0, 0.0, far))),
+                            (m.decode_path, m.encode_path(m.Path(0.0, np.array([[0.0, 0.0], [far, 0.0]]))))):
+            with pytest.raises(m.DecodeError, match="beyond"):
+                decode(msg)
     t = m.decode_twist(m.encode_twist(m.Twist(float("nan"), 0.0)))  # the receiver stops on it
     assert math.isnan(t.v)

@@ -49,12 +49,12 @@ def test_teb_evaluation_is_the_same_beside_a_cpu_load(tmp_path):
 
 
 @pytest.mark.slow
-def test_paper_evaluation_is_the_same_beside_a_cpu_load(tmp_path):
-    """All six rows and four planners, five runs each."""
-    evaluate("--paper", "--out", str(tmp_path / "idle"))
+def test_paper_evaluation_is_as_published_beside_a_cpu_load(tmp_path):
+    """All six rows, five runs each, for the learned planners and DWA (TEB: the test above), held to the
+    JSON published from an idle machine."""
     with cpu_load():
-        evaluate("--paper", "--out", str(tmp_path / "busy"))
-    files = sorted(f.name for f in (tmp_path / "idle" / "json").glob("*.json"))
-    assert len(files) == 24
+        evaluate("--paper", "--planners", "dqn,qlearning,dwa", "--out", str(tmp_path))
+    files = sorted(f.name for f in (tmp_path / "json").glob("*.json"))
+    assert len(files) == 18
     for name in files:
-        assert (tmp_path / "busy" / "json" / name).read_text() == (tmp_path / "idle" / "json" / name).read_text(), name
+        assert (tmp_path / "json" / name).read_text() == (REPO / "docs/results/json" / name).read_text(), name

@@ -211,14 +211,15 @@ def cmd_rate(box, seconds: float) -> float:
 
 
 @pytest.mark.slow
-def test_planner_survives_fuzz_of_its_subscribers_and_keeps_its_control_rate(router, procs):
+def test_planner_survives_fuzz_of_its_subscribers_and_keeps_its_control_rate(router, procs, tmp_path):
     pytest.importorskip("services.planner.service")
     keys = RobotKeys("robot0")
     with Bus(connect=[router]) as bus:
         cmds = bus.inbox(keys.cmd_vel, maxsize=4096, keep_latest=False)
         state = bus.inbox(keys.planner_state, maxsize=8)
         procs.start("sim", "--scenario", "scn1b", "--connect", router, stdout=subprocess.DEVNULL)
-        planner = procs.start("planner", "--planner", "dwa", "--connect", router, stdout=subprocess.DEVNULL)
+        log = open(tmp_path / "planner.log", "w+")
+        planner = procs.start("planner", "--planner", "dwa", "--connect", router, stdout=log)
         assert cmds.get(timeout=60) is not None, "the planner publishes no cmd_vel"
         time.sleep(2.0)
         before = cmd_rate(cmds, 4.0)
@@ -231,7 +232,8 @@ def test_planner_survives_fuzz_of_its_subscribers_and_keeps_its_control_rate(rou
         during = len(cmds.drain()) / (time.monotonic() - t0)
         report = json.loads(fz.stdout.read().strip().splitlines()[-1])
         time.sleep(1.5)
-        assert planner.poll() is None, "the planner died under fuzz"
+        log.seek(0)
+        assert planner.poll() is None, f"the planner died under fuzz:\n{log.read()[-4000:]}"
         state.drain()
         after = cmd_rate(cmds, 3.0)
         st = latest(state)
