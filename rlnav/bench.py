@@ -15,6 +15,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "planner": ("services.planner.bench", "decision time per plugin and scan-to-cmd_vel latency"),
     "dashboard": ("services.dashboard.bench", "dashboard ingest rate and read latency"),
     "soak": ("rlnav.soak", "rlnav up with sim workers for M minutes: memory, episode rate, drops"),
+    "fleet": ("rlnav.fleet", "rlnav up --robots N for N = 1, 4, 8, 16: each robot's control rate, latency, drops"),
 }
 
 

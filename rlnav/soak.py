@@ -24,10 +24,12 @@ from rlnav.bus import Bus
 from rlnav.procs import Supervisor, free_port, rlnav_argv, wait_port
 from rlnav.protocol import ANY_ROBOT, TrainerKeys, robot_of
 from rlnav.runtime import atomic_write
+from rlnav.up import child_name
 
 
 def children_of(pid: int) -> dict[str, int]:
-    """The rlnav processes a supervisor started, by name: router, sim, planner, trainer, worker0, ..."""
+    """The rlnav processes a supervisor started, by name: router, sim, planner, trainer, worker0, ...,
+    sim-robot1, planner-robot1 ... (``rlnav up --robots N``)."""
     out = {}
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -41,8 +43,11 @@ def children_of(pid: int) -> dict[str, int]:
             continue
         if len(argv) > 3 and argv[1:3] == ["-m", "rlnav.cli"]:
             name = argv[3]
-            if name == "worker" and "--robot" in argv:
-                name = argv[argv.index("--robot") + 1]
+            robot = argv[argv.index("--robot") + 1] if "--robot" in argv[:-1] else None
+            if name == "worker" and robot:
+                name = robot
+            elif robot:
+                name = child_name(name, robot)     # the supervisor's names: sim, planner, sim-robot1...
             out[name] = int(d.name)
     return out
 

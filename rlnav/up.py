@@ -4,22 +4,27 @@ A router; lockstep sim workers feeding the trainer; one real-time robot (``robot
 scenarios in turn, driven by the planner with the trainer's latest weights; and the dashboard at
 http://127.0.0.1:8000. A process that dies is restarted and resumes from what it saved. Ctrl-C stops
 them all.
+
+``--robots N`` runs robot0 .. robot<N-1>, each with its own sim and planner process, on the one router
+(the dashboard finds them on the bus). robot0 is started exactly as with one robot; robot<i> starts
+``--scenarios`` at its i-th, so the robots are not all in the same world at once.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import os
-import time
+import sys
 
 from rlnav.procs import Supervisor, rlnav_argv, wait_port
 from rlnav.runtime import stop_on_signals
-from rlnav.scenario import PAPER_SCENARIOS, SCENARIO_DIR
+from rlnav.resources import MODELS_DIR
+from rlnav.scenario import PAPER_SCENARIOS
 import logging
 
 log = logging.getLogger("rlnav.up")
 
-SHIPPED_MODEL = SCENARIO_DIR.parent / "models" / "dqn_default.rlnav"
+SHIPPED_MODEL = MODELS_DIR / "dqn_default.rlnav"
 
 
 def add_arguments(p) -> None:
@@ -31,10 +36,53 @@ def add_arguments(p) -> None:
     p.add_argument("--pretrained", action="store_true",
                    help="start from the shipped model (drives well from the first minute)")
     p.add_argument("--no-train", action="store_true", help="no trainer or workers: the planner drives the model")
-    p.add_argument("--planner", default=None, help="planner plugin of robot0 (default: the agent)")
-    p.add_argument("--scenarios", default=",".join(PAPER_SCENARIOS), help="robot0's scenarios, in turn")
+    p.add_argument("--planner", default=None, help="planner plugin of the robots (default: the agent)")
+    p.add_argument("--scenarios", default=",".join(PAPER_SCENARIOS), help="the robots' scenarios, in turn")
     p.add_argument("--data", default="runs/up", help="folder for checkpoints, logs and the database")
-    p.add_argument("--lockstep-robot", action="store_true", help="drive robot0 in lockstep (tests)")
+    p.add_argument("--lockstep-robot", action="store_true", help="drive the robots in lockstep (tests)")
+    # a string, checked in run(): bad input gets one line, not argparse's usage
+    p.add_argument("--robots", default="1", metavar="N", help="simulated robots robot0..robot<N-1> (default 1)")
+
+
+def robot_count(text: str) -> int:
+    """``--robots``: an integer of at least 1, else ValueError with the one line to print."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"--robots must be an integer of 1 or more, not {text!r}")
+    return n
+
+
+def robot_names(n: int) -> list[str]:
+    return [f"robot{i}" for i in range(n)]
+
+
+def child_name(command: str, robot: str) -> str:
+    """The supervisor's name of a robot's process (its log file): robot0's keep the one-robot names."""
+    return command if robot == "robot0" else f"{command}-{robot}"
+
+
+def robot_children(args, conn: list[str], model: str | None, n: int) -> list[tuple[str, list[str]]]:
+    """(name, rlnav argv) of each robot's sim and planner."""
+    scenarios = args.scenarios.split(",")
+    planner = args.planner or args.agent
+    out = []
+    for i, robot in enumerate(robot_names(n)):
+        k = i % len(scenarios)
+        sim = ["sim", "--scenario", ",".join(scenarios[k:] + scenarios[:k]), "--robot", robot, *conn]
+        if args.lockstep_robot:
+            sim.append("--lockstep")
+        out.append((child_name("sim", robot), sim))
+        if _have("services.planner.service"):
+            pargs = ["planner", "--planner", planner, "--robot", robot, *conn]
+            if model and planner == "dqn":        # the shipped model is a DQN's: no other plugin takes it
+                pargs += ["--model", model]
+            if args.lockstep_robot:
+                pargs.append("--lockstep")
+            out.append((child_name("planner", robot), pargs))
+    return out
 
 
 def _have(module: str) -> bool:
@@ -42,6 +90,11 @@ def _have(module: str) -> bool:
 
 
 def run(args) -> int:
+    try:
+        n = robot_count(args.robots)
+    except ValueError as e:
+        print(f"rlnav up: {e}", file=sys.stderr)
+        return 2
     stop = stop_on_signals()
     ep = args.listen
     os.makedirs(args.data, exist_ok=True)
@@ -64,18 +117,8 @@ def run(args) -> int:
             for i in range(args.workers):
                 sup.start(f"worker{i}", rlnav_argv("worker", "--robot", f"worker{i}", "--seed", str(1000 * (i + 1)),
                                                     *conn))
-        sim = ["sim", "--scenario", args.scenarios, "--robot", "robot0", *conn]
-        if args.lockstep_robot:
-            sim.append("--lockstep")
-        sup.start("sim", rlnav_argv(*sim))
-        if _have("services.planner.service"):
-            planner = args.planner or args.agent
-            pargs = ["planner", "--planner", planner, "--robot", "robot0", *conn]
-            if model and planner == "dqn":        # the shipped model is a DQN's: no other plugin takes it
-                pargs += ["--model", model]
-            if args.lockstep_robot:
-                pargs.append("--lockstep")
-            sup.start("planner", rlnav_argv(*pargs))
+        for name, argv in robot_children(args, conn, model, n):
+            sup.start(name, rlnav_argv(*argv))
         names = ", ".join(c.name for c in sup.children)
         log.info(f"running: {names}")
         log.info(f"dashboard: http://127.0.0.1:{args.port}  logs: {logs}  (Ctrl-C stops everything)")
