@@ -150,19 +150,25 @@ def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams) -> 
     """Collision-monitor zones on the raw scan: the corridor the body sweeps straight ahead (behind
     when reversing). A return within ``stop_distance`` of the body stops the robot; farther, the speed
     is capped to what can still stop before the stop zone at the profile's deceleration, one control
-    period of latency included. Turning in place is never limited (the body is a circle)."""
+    period of latency included. Turning in place is never limited (for a circle it sweeps nothing new;
+    a polygon footprint's corners sweep its circumscribed circle, which the plugins keep clear)."""
     if v == 0.0:
         return 0.0, "ok"
     pts = scan_points_robot(scan, max_range=p.zone_length + profile.radius)
     if len(pts) == 0:
         return v, "ok"
-    fwd = pts[:, 0] if v > 0 else -pts[:, 0]
-    half = profile.radius + p.zone_margin
-    inside = (fwd > 0) & (np.abs(pts[:, 1]) < half)
-    if not inside.any():
-        return v, "ok"
-    r2 = profile.radius ** 2
-    gap = fwd[inside] - np.sqrt(np.maximum(r2 - pts[inside, 1] ** 2, 0.0))
+    if profile.footprint:
+        gap = _polygon_gap(pts, np.asarray(profile.footprint, dtype=float), v > 0, p.zone_margin)
+        if gap is None:
+            return v, "ok"
+    else:
+        fwd = pts[:, 0] if v > 0 else -pts[:, 0]
+        half = profile.radius + p.zone_margin
+        inside = (fwd > 0) & (np.abs(pts[:, 1]) < half)
+        if not inside.any():
+            return v, "ok"
+        r2 = profile.radius ** 2
+        gap = fwd[inside] - np.sqrt(np.maximum(r2 - pts[inside, 1] ** 2, 0.0))
     d = float(gap.min()) - p.stop_distance
     if d <= 0.0:
         return 0.0, "safety_stop"
@@ -171,6 +177,19 @@ def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams) -> 
     if abs(v) > vmax:
         return math.copysign(vmax, v), "slowdown"
     return v, "ok"
+
+
+def _polygon_gap(pts: np.ndarray, poly: np.ndarray, forward: bool, margin: float) -> np.ndarray | None:
+    """How far each return in the corridor a polygon body sweeps straight ahead (behind) is from the
+    body's front (back) edge, or None when none is in it. As for the circle, the corridor starts at the
+    base's centre and spans the body's width and ``margin`` each side; the edge is taken at its
+    farthest across it (a rectangle's front; the conservative reading of any other shape)."""
+    if not forward:                               # reversing: the same question of the mirrored body
+        pts, poly = pts * [-1.0, 1.0], poly * [-1.0, 1.0]
+    edge = poly[:, 0].max()
+    lo, hi = poly[:, 1].min() - margin, poly[:, 1].max() + margin
+    inside = (pts[:, 0] > 0) & (pts[:, 1] > lo) & (pts[:, 1] < hi)
+    return pts[inside, 0] - edge if inside.any() else None
 
 
 # ---------------------------------------------------------------- the core

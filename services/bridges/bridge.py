@@ -43,7 +43,11 @@ class Bridge:
         return handle
 
     def on_scan(self, m) -> None:
-        s = self.core.scan = self.core.mapper.scan(m)
+        s, source = self.core.mapper.scan_in_base(self.core.mapper.scan(m))
+        if source != getattr(self, "laser_source", None):   # said once, and again when /tf_static changes it
+            self.laser_source = source
+            log.info(f"bridge {self.name}: scan frame {m.header.frame_id!r} into the base's with {source}")
+        self.core.scan = s
         self.bus.put(self.keys.scan, msg.encode_scan(s))
         self.publish_status(self.core.contact(s, time.monotonic()))
 

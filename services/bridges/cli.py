@@ -8,17 +8,18 @@ over Zenoh directly (rosbags), as ``zenoh-bridge-ros2dds`` or ``rmw_zenoh`` lay 
 from __future__ import annotations
 
 import argparse
+import sys
 
 from rlnav.bus import add_bus_args
-from rlnav.profile import PROFILES
+from rlnav.profile import add_profile_argument, profile_name
 from services.bridges.core import CMD_TIMEOUT_S, GOAL_TIMEOUT_S, ROS2_LAYOUTS
 
 
 
 def _common(p: argparse.ArgumentParser, plan_topic: str, goal_topic: str) -> None:
     add_bus_args(p)
-    p.add_argument("--profile", default="turtlebot3_burger", choices=sorted(PROFILES),
-                   help="robot profile: commands are clamped into its velocity limits (the real Burger's by default)")
+    add_profile_argument(p, "turtlebot3_burger", "robot profile: commands are clamped into its velocity limits, "
+                                                 "its laser offset applies where /tf_static has none")
     p.add_argument("--odom-frame", default="odom", help="frame of /odom; what the planner is given everything in")
     p.add_argument("--map-frame", default="map",
                    help="a plan or goal in this frame is moved into odom's with map -> odom from /tf")
@@ -34,6 +35,8 @@ def _common(p: argparse.ArgumentParser, plan_topic: str, goal_topic: str) -> Non
     p.add_argument("--goal-topic", default=goal_topic, help="goal, geometry_msgs/PoseStamped")
     p.add_argument("--cmd-topic", default="/cmd_vel")
     p.add_argument("--tf-topic", default="/tf", help="where map -> odom is read when a plan comes in the map frame")
+    p.add_argument("--tf-static-topic", default="/tf_static",
+                   help="where base_footprint -> the scan's frame is read (else the profile's laser offset)")
     p.add_argument("--status-topic", default="/rlnav/goal_status",
                    help="the planner's goal status (active, reached, failed) as std_msgs/String")
     p.add_argument("--goal-timeout", type=float, default=GOAL_TIMEOUT_S,
@@ -73,6 +76,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    try:
+        args.profile = profile_name(args)
+    except ValueError as e:
+        print(f"rlnav bridge: {e}", file=sys.stderr)
+        return 2
     if args.bridge == "ros1":
         from services.bridges.ros1 import launcher
         return launcher.run(args)

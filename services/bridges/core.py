@@ -8,7 +8,9 @@ dataclasses (ROS 2); the only difference that matters here is the stamp (``secs/
 and counts it, never passing a wrong-frame pose or a broken scan to the planner.
 
 Frames: everything is taken in odom's frame by default, no TF needed. A plan or goal in the map frame
-(amcl, Nav2) is moved into odom's frame with the latest ``map -> odom`` transform seen on ``/tf``.
+(amcl, Nav2) is moved into odom's frame with the latest ``map -> odom`` transform seen on ``/tf``. The
+scan is moved into the base's frame (:func:`scan_in_base`) with ``base_footprint -> <scan frame>`` from
+``/tf_static``, or the profile's laser offset where ``/tf_static`` has none.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rlnav.control.plugin import scan_points_robot
 from rlnav.geometry import wrap_angle
 from rlnav.messages import MAX_BEAMS, MAX_PATH_POSES, Goal, Odom, Path, Scan, Twist, unpack
 from rlnav.profile import RobotProfile, get_profile
@@ -27,6 +30,9 @@ CMD_TIMEOUT_S = 0.5        # no cmd_vel from the planner for this long: the brid
 # ROS 2 key layouts (services/bridges/ros2/wire.py), the first the default
 ROS2_LAYOUTS = ("zenoh-bridge-ros2dds", "rmw_zenoh")
 GOAL_TIMEOUT_S = 300.0     # a goal not reached in this long has failed (timeout)
+# The planner's robot frame. On a TurtleBot3 base_link sits 1 cm straight above base_footprint, so a
+# /tf_static chain from the laser up to either gives the laser in the plane of the base.
+BASE_FRAMES = ("base_footprint", "base_link")
 STOP_REPEAT_S = 1.0        # ... and keeps sending zeros this long, then leaves /cmd_vel to others (teleop)
 
 
@@ -100,6 +106,55 @@ class Transform2D:
         p = np.asarray(pts, dtype=float).reshape(-1, 2)
         return np.column_stack([c * p[:, 0] - s * p[:, 1] + self.x, s * p[:, 0] + c * p[:, 1] + self.y])
 
+    def then(self, child: "Transform2D") -> "Transform2D":
+        """``parent -> grandchild`` from this ``parent -> child`` and ``child -> grandchild``."""
+        (x, y), = self.apply([[child.x, child.y]])
+        return Transform2D(float(x), float(y), wrap_angle(self.yaw + child.yaw))
+
+    def is_identity(self) -> bool:
+        return self.x == 0.0 and self.y == 0.0 and self.yaw == 0.0
+
+
+def transform_of(t) -> Transform2D:
+    """A geometry_msgs/TransformStamped's transform in the plane (its z, roll and pitch dropped)."""
+    tr = t.transform
+    _finite(tr.translation.x, tr.translation.y)
+    return Transform2D(float(tr.translation.x), float(tr.translation.y), quat_yaw(tr.rotation))
+
+
+def scan_in_base(scan: Scan, laser: Transform2D, base_frame: str = BASE_FRAMES[0]) -> Scan:
+    """The scan as a laser at the base's centre would see it, ``laser`` being base -> laser.
+
+    Done here, once, in the bridge, because every consumer of a scan (the encoder's sectors, the safety
+    layer, DWA, TEB, the costmap, the contact check) reads its ranges as measured from the base's
+    centre, as the sim's are; the wire format stays a LaserScan. Each return is moved into the base's
+    frame and binned again on the scan's own beams, the nearest per beam; a beam that no return lands
+    on reads no return, unless both its neighbours have one (returns spread apart close ahead of a
+    laser mounted behind the centre): then it takes the farther of the two. range_min and range_max
+    widen by the offset, so no return is lost to them. The identity gives the scan itself, bit for bit."""
+    if laser.is_identity():
+        return scan
+    r = np.asarray(scan.ranges, dtype=np.float64)
+    hit = np.isfinite(r) & (r < scan.range_max)
+    a = scan.angles()[hit]
+    p = laser.apply(np.column_stack([r[hit] * np.cos(a), r[hit] * np.sin(a)]))
+    n, inc = len(r), scan.angle_increment
+    rel = (np.arctan2(p[:, 1], p[:, 0]) - scan.angle_min) * math.copysign(1.0, inc) % (2 * math.pi)
+    k = np.rint(rel / abs(inc)).astype(np.int64)
+    full = n * abs(inc) >= 2 * math.pi - abs(inc) / 2      # a 360-degree scan: its last beam neighbours its first
+    if full:
+        k %= n
+    keep = k < n
+    out = np.full(n, np.inf)
+    np.minimum.at(out, k[keep], np.hypot(p[keep, 0], p[keep, 1]))
+    left, right = (np.roll(out, 1), np.roll(out, -1)) if full else (np.r_[np.inf, out[:-1]], np.r_[out[1:], np.inf])
+    gap = np.isinf(out) & np.isfinite(left) & np.isfinite(right)
+    out[gap] = np.maximum(left, right)[gap]
+    d = math.hypot(laser.x, laser.y)
+    return Scan(stamp=scan.stamp, angle_min=scan.angle_min, angle_increment=inc,
+                range_min=max(0.0, scan.range_min - d), range_max=scan.range_max + d,
+                ranges=out.astype(np.float32), frame_id=norm_frame(base_frame))
+
 
 class Mapper:
     """ROS messages -> rlnav dataclasses, each refused (MappingError) when it is bad input."""
@@ -108,6 +163,7 @@ class Mapper:
         self.cfg = cfg
         self.map_to_odom: Transform2D | None = None   # latest map -> odom from /tf
         self.map_to_odom_stamp = -math.inf
+        self.static: dict[str, tuple[str, Transform2D]] = {}   # child -> (parent, parent -> child), /tf_static
 
     # ------------------------------------------------------------ frames
 
@@ -146,13 +202,35 @@ class Mapper:
         for t in msg.transforms:
             if (norm_frame(t.header.frame_id) == norm_frame(self.cfg.map_frame)
                     and norm_frame(t.child_frame_id) == norm_frame(self.cfg.odom_frame)):
-                tr = t.transform
-                _finite(tr.translation.x, tr.translation.y)
-                self.map_to_odom = Transform2D(float(tr.translation.x), float(tr.translation.y),
-                                               quat_yaw(tr.rotation))
+                self.map_to_odom = transform_of(t)
                 self.map_to_odom_stamp = stamp_of(t.header)
                 found = True
         return found
+
+    def tf_static(self, msg) -> None:
+        """Keep every transform of a /tf_static message (each publisher latches its own message)."""
+        links = {norm_frame(t.child_frame_id): (norm_frame(t.header.frame_id), transform_of(t)) for t in msg.transforms}
+        self.static.update(links)
+
+    def laser(self, frame: str) -> tuple[Transform2D, str]:
+        """base -> the scan's ``frame`` and where it comes from: /tf_static's chain from the frame up to
+        the highest of BASE_FRAMES on it, else the profile's laser offset."""
+        f, t, found = norm_frame(frame), Transform2D(), None
+        for _ in range(32):                  # a loop in a bad /tf_static cannot hang the bridge
+            if f in BASE_FRAMES:
+                found = (t, f)
+            if f not in self.static:
+                break
+            f, link = self.static[f]
+            t = link.then(t)
+        if found is not None:
+            return found[0], f"/tf_static {found[1]} -> {norm_frame(frame)}"
+        return Transform2D(*self.cfg.profile.laser_offset), f"profile {self.cfg.profile.name}"
+
+    def scan_in_base(self, scan: Scan) -> tuple[Scan, str]:
+        """The scan in the base's frame (scan_in_base) and the source of the laser's transform."""
+        laser, source = self.laser(scan.frame_id)
+        return scan_in_base(scan, laser), source
 
     # ------------------------------------------------------------ messages
 
@@ -293,13 +371,19 @@ class BridgeCore:
         self.plan = self.goal = self._plan_end = None
 
     def contact(self, scan: Scan, now: float) -> str | None:
-        """A return inside the robot's radius while a goal is active: a collision, the goal failed."""
+        """A return inside the robot's footprint (the scan is in the base's frame) while a goal is
+        active: a collision, the goal failed."""
         r = scan.ranges[np.isfinite(scan.ranges)]
-        radius = self.cfg.profile.radius
-        if self.tracker.state != "active" or not r.size or r.min() >= radius:
+        prof = self.cfg.profile
+        if self.tracker.state != "active" or not r.size or r.min() >= prof.radius:
             return None
-        return self.tracker.fail(f"collision: an obstacle {r.min():.3f} m from the scan's centre, inside "
-                                 f"the robot's {radius:g} m radius", now)
+        if not prof.footprint:
+            return self.tracker.fail(f"collision: an obstacle {r.min():.3f} m from the scan's centre, inside "
+                                     f"the robot's {prof.radius:g} m radius", now)
+        pts = scan_points_robot(scan)
+        if not prof.inside(pts).any():
+            return None
+        return self.tracker.fail(f"collision: an obstacle inside the {prof.name} footprint", now)
 
     def republish_due(self, now: float) -> bool:
         if now - self.last_plan_goal_pub >= REPUBLISH_S and (self.plan is not None or self.goal is not None):

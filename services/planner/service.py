@@ -42,7 +42,7 @@ import numpy as np
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, add_bus_args
-from rlnav.profile import PROFILES, get_profile
+from rlnav.profile import add_profile_argument, get_profile, profile_name
 from rlnav.protocol import RobotKeys, TrainerKeys
 from rlnav.runtime import stop_on_signals
 from rlnav.control.core import PlannerCore
@@ -351,7 +351,7 @@ def add_arguments(p) -> None:
     add_bus_args(p)
     p.add_argument("--planner", required=True, help=f"local planner plugin: {', '.join(PLUGINS)}")
     p.add_argument("--model", default=None, help="model file for dqn/qlearning (default models/<agent>_default.rlnav)")
-    p.add_argument("--profile", default="burger_sim", choices=sorted(PROFILES), help="robot profile")
+    add_profile_argument(p, "burger_sim", "robot profile")
     p.add_argument("--lockstep", action="store_true", help="answer each new scan once (sim's clock)")
     p.add_argument("--rate", type=float, default=10.0, help="control rate in Hz (real time)")
     p.add_argument("--replan", action=argparse.BooleanOptionalAction, default=True,
@@ -374,7 +374,7 @@ def run(args) -> int:
         print("rlnav planner: --stop-lead must be in [0, 0.5) seconds", file=sys.stderr)
         return 2
     try:
-        core = PlannerCore(args.planner, get_profile(args.profile), model=args.model,
+        core = PlannerCore(args.planner, get_profile(profile_name(args)), model=args.model,
                            core_params={"control_period": 1.0 / args.rate, "smoother": not args.no_smoother})
     except (ValueError, OSError) as e:
         print(f"rlnav planner: {e}", file=sys.stderr)
@@ -383,7 +383,7 @@ def run(args) -> int:
     with Bus.from_args(args) as bus:
         node = PlannerNode(bus, core, args.robot, args.lockstep, args.rate, args.replan, args.replan_period,
                            args.stop_lead)
-        log.info(f"planner {args.planner} robot={args.robot} "
+        log.info(f"planner {args.planner} robot={args.robot} profile={core.profile.name} "
                  f"{'lockstep' if args.lockstep else f'{args.rate:g} Hz'} replan={'on' if args.replan else 'off'}")
         node.run(stop)
         if not args.lockstep:

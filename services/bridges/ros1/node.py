@@ -1,7 +1,8 @@
 """The ROS 1 bridge node (rospy): robot topics <-> ``rlnav/<robot>/...`` keys (docs/bridges.md).
 
 ROS -> rlnav: ``/scan`` (sensor_msgs/LaserScan), ``/odom`` (nav_msgs/Odometry), the global plan
-(nav_msgs/Path) and ``/move_base_simple/goal`` (geometry_msgs/PoseStamped); ``/tf`` for ``map -> odom``.
+(nav_msgs/Path) and ``/move_base_simple/goal`` (geometry_msgs/PoseStamped); ``/tf`` for ``map -> odom``,
+``/tf_static`` for where the laser sits on the base.
 rlnav -> ROS: ``cmd_vel`` (geometry_msgs/Twist) and the planner's goal status (std_msgs/String);
 for RViz, the planner's local plan (nav_msgs/Path) and what it sees and chose
 (visualization_msgs/MarkerArray). ``move_base``'s action: services/bridges/ros1/move_base.py.
@@ -98,6 +99,8 @@ class Ros1Bridge(Bridge):
             plan_sub,
             rospy.Subscriber(args.goal_topic, PoseStamped, on_goal, queue_size=1),
             rospy.Subscriber(args.tf_topic, TFMessage, self.guard("tf", self.core.mapper.tf), queue_size=16),
+            rospy.Subscriber(args.tf_static_topic, TFMessage, self.guard("tf_static", self.core.mapper.tf_static),
+                             queue_size=16),
             rospy.Subscriber(args.map_topic, OccupancyGrid, self.guard("map", self.goal_planner.set_map), queue_size=1),
         ]
         bus.on(self.keys.cmd_vel, msg.decode_twist, self.on_cmd, maxsize=4)

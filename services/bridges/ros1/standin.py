@@ -1,7 +1,8 @@
 """A stand-in ROS 1 robot: the project's PyBullet world behind rospy topics, for tests and demos.
 
 It does what a TurtleBot3 with its navigation stack does on the ROS side: publishes ``/scan``
-(sensor_msgs/LaserScan) and ``/odom`` (nav_msgs/Odometry) every control period, obeys ``/cmd_vel``
+(sensor_msgs/LaserScan) and ``/odom`` (nav_msgs/Odometry) every control period, ``/tf_static``
+(``base_footprint -> base_scan``: the world's laser is at the body's centre) once, latched, obeys ``/cmd_vel``
 (geometry_msgs/Twist; stops when commands stop for 0.5 s, like a motor watchdog), and, acting as
 move_base's global planner and its user, publishes the run's global plan (nav_msgs/Path) and goal
 (geometry_msgs/PoseStamped). With ``--map-offset X Y YAW`` the world is the ``map`` frame and odom is
@@ -87,6 +88,12 @@ def main(argv=None) -> int:
         pub_plan = rospy.Publisher(args.plan_topic, Path, queue_size=1, latch=True)
         pub_goal = rospy.Publisher(args.goal_topic, PoseStamped, queue_size=1, latch=True)
     pub_tf = rospy.Publisher("/tf", TFMessage, queue_size=4)
+    # Where its laser is, as robot_state_publisher says it: the world casts the scan from the body's
+    # centre, whatever the profile's real robot does, so the bridge must not apply the profile's offset.
+    pub_tf_static = rospy.Publisher("/tf_static", TFMessage, queue_size=1, latch=True)
+    pub_tf_static.publish(TFMessage([TransformStamped(
+        header=header(rospy.Time.now(), "base_footprint"), child_frame_id="base_scan",
+        transform=Transform(Vector3(0.0, 0.0, world.profile.lidar_height), quat(0.0)))]))
     cmd = {"v": 0.0, "w": 0.0, "at": -math.inf, "n": 0}
     new_cmd = threading.Event()
 

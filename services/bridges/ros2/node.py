@@ -2,7 +2,9 @@
 
 The robot reaches the Zenoh network through ``zenoh-bridge-ros2dds`` (DDS robots) or runs ``rmw_zenoh``
 itself; this process needs no ROS 2 installation. ROS -> rlnav: ``/scan``, ``/odom``, ``/plan``,
-``/goal_pose`` (Nav2's names) and ``/tf`` for ``map -> odom``; rlnav -> ROS: ``/cmd_vel`` (Twist, or
+``/goal_pose`` (Nav2's names), ``/tf`` for ``map -> odom`` and ``/tf_static`` for the laser's place on
+the base (live samples only: a bridge started after the robot's static broadcaster uses the profile's
+laser offset until it is published again); rlnav -> ROS: ``/cmd_vel`` (Twist, or
 TwistStamped) and the goal's status on ``/rlnav/goal_status`` (std_msgs/String). Unmappable samples are
 dropped and counted (``rlnav/<robot>/bridge/status``); Zenoh client sessions reconnect by themselves.
 """
@@ -45,7 +47,8 @@ class Ros2Bridge(Bridge):
                   (args.odom_topic, wire.ODOM, "odom", self.on_odom),
                   (args.plan_topic, wire.PATH, "plan", self.on_plan),
                   (args.goal_topic, wire.POSE, "goal", self.on_goal),
-                  (args.tf_topic, wire.TF, "tf", self.core.mapper.tf)]
+                  (args.tf_topic, wire.TF, "tf", self.core.mapper.tf),
+                  (args.tf_static_topic, wire.TF, "tf_static", self.core.mapper.tf_static)]
         self.tokens = []
         self.pubs: dict[str, zenoh.Publisher] = {}
         if self.layout.rmw:
@@ -61,7 +64,7 @@ class Ros2Bridge(Bridge):
             self.input_keys[name] = key
             handle = self.guard(name, fn)
             ros.on(key, self._decoder(typename, name), lambda _key, m, handle=handle: handle(m),
-                   maxsize=16 if name == "tf" else 2)
+                   maxsize=16 if name.startswith("tf") else 2)
         bus.on(self.keys.cmd_vel, msg.decode_twist, self.on_cmd, maxsize=4)
         bus.on(self.keys.goal_status, core.decode_status, self.on_planner_status, maxsize=8)
         bus.on(self.keys.planner_state, core.decode_status, self.on_planner_status, maxsize=8)
