@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import shapely
 
 
 def wrap_angle(a):
@@ -84,6 +83,7 @@ def area_between_paths(planned, executed) -> float:
     Both curves are noded at every crossing, their own included, and polygonized; each face counts
     once, so a loop that crosses itself or the plan (a detour behind a box) is neither counted twice
     nor cancelled, as a signed sum of pieces would be."""
+    import shapely          # here: the metrics' alone (the sim extra), not a robot's planner
     P = np.asarray(planned, dtype=float).reshape(-1, 2)
     E = np.asarray(executed, dtype=float).reshape(-1, 2)
     if len(P) < 2 or len(E) < 2:

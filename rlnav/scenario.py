@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from rlnav.mapfile import MapError, load_map
+from rlnav.resources import SCENARIO_DIR
 
 GLOBAL_PLANNERS = ("navfn", "straight")
 FIRST = ("away", "toward", "increasing", "decreasing")
@@ -278,9 +279,6 @@ def load_scenario(path) -> Scenario:
     sc = parse_scenario(data, str(p), base=p.parent)
     sc.path = str(p)
     return sc
-
-
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
 
 def scenario_label(path) -> str:

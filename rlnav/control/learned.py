@@ -7,11 +7,8 @@ the robot profile or the scan, is refused with the loader's message (:class:`Mod
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from rlnav.control.plugin import LocalPlanner
-
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+from rlnav.resources import MODELS_DIR
 
 
 class _LearnedPlanner(LocalPlanner):

@@ -29,9 +29,8 @@ from rlnav.control.core import PlannerCore
 from rlnav.control.drive import WorldRobot, drive
 from rlnav.control.plugin import PLUGINS
 from rlnav.procs import Supervisor, rlnav_argv, start_router
+from rlnav.resources import MODELS_DIR
 from rlnav.sim.world import World
-
-REPO = Path(__file__).resolve().parents[2]
 
 
 def _random_model(agent: str, path: Path) -> Path:
@@ -52,7 +51,7 @@ def _random_model(agent: str, path: Path) -> Path:
 
 
 def model_for(agent: str, tmp: Path) -> tuple[str, str]:
-    default = REPO / "models" / f"{agent}_default.rlnav"
+    default = MODELS_DIR / f"{agent}_default.rlnav"
     if default.exists():
         return str(default), "trained"
     return str(_random_model(agent, tmp / f"{agent}_random.rlnav")), "random weights (no default model)"

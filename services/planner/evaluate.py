@@ -32,6 +32,7 @@ from rlnav.bus import Bus, add_bus_args
 from rlnav.metrics import barn_score, mean_std
 from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
 from rlnav.protocol import EVAL_RESULTS, OUTCOMES, RobotKeys
+from rlnav.resources import MODELS_DIR
 from rlnav.runtime import atomic_write
 from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario, scenario_label
 from rlnav.control.plugin import PLUGINS
@@ -39,7 +40,6 @@ from rlnav.worlds.make import SPLITS
 from services.planner.suite import (SuiteError, default_cache, load_suite, markdown, paired, provenance, row,
                                     shortest_way, suite_worlds, worst_runs)
 
-REPO = Path(__file__).resolve().parents[2]
 SIM_WORLDS = 12        # suite worlds one sim process holds at most (each PyBullet world keeps its memory)
 LEARNED = ("dqn", "qlearning")
 PAPER_ROWS = ["scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4"]
@@ -370,7 +370,7 @@ def run(args) -> int:
 
 def run_paper(args, logs) -> int:
     # a folder of its own unless told: the shipped figures in docs/results stay as they are
-    out = Path(args.out) if args.out else REPO / "runs" / time.strftime("paper-%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else Path.cwd() / "runs" / time.strftime("paper-%Y%m%d-%H%M%S")
     rows = [r for r in args.rows.split(",") if r]
     planners = [p for p in (args.planners or ",".join(PAPER_PLANNERS)).split(",") if p]
     bad = [r for r in rows if r not in PAPER_SCENARIOS] + [p for p in planners if p not in PLUGINS]
@@ -385,7 +385,7 @@ def run_paper(args, logs) -> int:
         ep = start_router(kids)
         for planner in planners:
             model = args.model if planner in LEARNED and args.model else None
-            if planner in LEARNED and model is None and not (REPO / "models" / f"{planner}_default.rlnav").exists():
+            if planner in LEARNED and model is None and not (MODELS_DIR / f"{planner}_default.rlnav").exists():
                 missing.append(planner)
                 print(f"rlnav eval --paper: skipping {planner}: no models/{planner}_default.rlnav", flush=True)
                 continue
@@ -443,14 +443,14 @@ def run_suite(args, logs: Path | None) -> int:
         models = {}
         for p in planners:
             if p in LEARNED:
-                models[p] = Path(args.model) if args.model and p == "dqn" else REPO / "models" / f"{p}_default.rlnav"
+                models[p] = Path(args.model) if args.model and p == "dqn" else MODELS_DIR / f"{p}_default.rlnav"
                 if not models[p].is_file():
                     raise SuiteError(f"no model for {p}: {models[p]}")
         worlds = suite_worlds(suite, args.split, Path(args.cache) if args.cache else default_cache(), args.worlds)
     except (SuiteError, ScenarioError) as e:
         print(f"rlnav eval --suite: {e}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else REPO / "out" / "suites" / f"{suite.name}-{args.split}"
+    out = Path(args.out) if args.out else Path.cwd() / "out" / "suites" / f"{suite.name}-{args.split}"
     family_of = {path.stem: fam for fam, path in worlds}
     shortest = {path.stem: shortest_way(path) for _, path in worlds}
     walls = {path.stem: load_scenario(path).walls for _, path in worlds}

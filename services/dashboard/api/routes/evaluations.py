@@ -6,7 +6,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException
 
-from rlnav.scenario import SCENARIO_DIR
+from rlnav.resources import MODELS_DIR
 from services.dashboard import crud
 from services.dashboard.analysis import paper_table
 from services.dashboard.api.deps import ContextDep, DbDep, bearer, found
@@ -14,8 +14,6 @@ from services.dashboard.api.routes.jobs import start_job
 from services.dashboard.api.schemas import EvalIn, EvaluationDetail, EvaluationOut, JobOut, PaperTable
 
 router = APIRouter(prefix="/api/evaluations", tags=["evaluations"])
-
-MODELS_DIR = SCENARIO_DIR.parent / "models"
 
 
 def model_file(name: str, jobs_dir: Path) -> str:
