@@ -6,14 +6,19 @@ STAMP := $(VENV)/.installed
 # The Debian packages the ROS and browser tests need (python3-venv too), checked or installed first,
 # again only when their list changes.
 SYSTEM := $(VENV)/.system-packages
+# torch: the CPU wheel, installed first so that nothing pulls in the CUDA one (requirements.lock pins it
+# too). This project's machines find it; elsewhere: make test TORCH_INDEX=https://download.pytorch.org/whl/cpu
+TORCH := torch==2.13.0+cpu
+TORCH_INDEX ?=
 
 .PHONY: up test test-all setup clean
 
-$(STAMP): pyproject.toml
+# The exact pins of requirements.lock for every extra (pyproject.toml has the ranges).
+$(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)) $(TORCH)
+	$(BIN)/pip install -q -c requirements.lock -e '.[all,test]'
 	touch $(STAMP)
 
 $(SYSTEM): .ci/system-packages.txt .ci/system-packages

@@ -5,12 +5,13 @@ ENV PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
 WORKDIR /app
 # torch first and pinned: an unpinned torch pulls a multi-GB CUDA build.
 RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md requirements.lock ./
 COPY rlnav ./rlnav
 COPY services ./services
 COPY scenarios ./scenarios
 COPY models ./models
-RUN pip install -e .
+# every extra (sim, trainer, dashboard...) at the lock's pins; a robot needs only the plain install
+RUN pip install -c requirements.lock -e '.[all]'
 # uid 1000: the owner a Compose secret or certificate from the host must have (bind mounts keep it).
 # /models holds the shipped model; Docker copies it into the empty models volume on first use, and
 # the trainer's best model replaces it there.

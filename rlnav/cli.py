@@ -30,6 +30,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("rlnav.bench", "benchmarks, each printing its figures"),
     "worlds": ("rlnav.worlds.cli", "write worlds of a family (clutter, corridors, rooms...) as scenario files"),
 }
+# What a plain `pip install rlnav` (a robot's) leaves out: the module -> the extra of pyproject.toml
+# that brings it, named in the one line a command lacking it prints.
+EXTRA_OF = {"pybullet": "sim", "shapely": "sim", "gymnasium": "sim", "tqdm": "sim", "matplotlib": "sim",
+            "torch": "train", "fastapi": "dashboard", "uvicorn": "dashboard", "pydantic_settings": "dashboard",
+            "onnx": "onnx", "onnxruntime": "onnx", "rosbags": "ros2"}
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -54,19 +59,23 @@ def main(argv: list[str] | None = None) -> int:
         known = ", ".join(COMMANDS)
         print(f"rlnav: unknown command {argv[0]!r}; known: {known}", file=sys.stderr)
         return 2
-    parser = build_parser(only) if only else argparse.ArgumentParser(prog="rlnav")
-    if not only:
-        parser = _help_parser()
-    args = parser.parse_args(argv)
     try:
-        setup(args.log_level)
-    except ValueError as e:
-        print(f"rlnav: ${ENV}: {e}", file=sys.stderr)
-        return 2
-    try:
+        parser = build_parser(only) if only else _help_parser()
+        args = parser.parse_args(argv)
+        try:
+            setup(args.log_level)
+        except ValueError as e:
+            print(f"rlnav: ${ENV}: {e}", file=sys.stderr)
+            return 2
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except ModuleNotFoundError as e:
+        extra = EXTRA_OF.get((e.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"rlnav {only}: needs {e.name}, which this install lacks: pip install 'rlnav[{extra}]'", file=sys.stderr)
+        return 2
 
 
 def _help_parser() -> argparse.ArgumentParser:

@@ -3,7 +3,8 @@
 Debian's rospy lives in the system Python (``/usr/bin/python3``), which lacks zenoh; the project's
 ``.venv`` lacks rospy. ``.venv-ros`` (``/usr/bin/python3 -m venv --system-site-packages``) sees both:
 rospy and the message packages from the system, zenoh, msgpack, numpy, pyyaml and pybullet (for the
-stand-in robot of the tests) from PyPI at the versions pinned in ``pyproject.toml``, and this project
+stand-in robot of the tests) from PyPI at the versions installed beside this command (make test's:
+requirements.lock's), and this project
 on the path through a ``.pth`` file (what an editable install does, without building the project
 with the system's older setuptools). ``ensure()`` makes it on demand, once, under a file lock.
 """
@@ -12,11 +13,10 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import importlib.metadata
 import os
-import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -37,13 +37,15 @@ def venv_python() -> Path:
 
 
 def requirements() -> list[str]:
-    """The pins of PACKAGES, read from pyproject.toml so that they are written down once."""
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
-    pins = {re.split(r"[=<>!~ ]", d, maxsplit=1)[0].lower(): d for d in deps}
-    missing = [p for p in PACKAGES if p not in pins]
-    if missing:
-        raise RuntimeError(f"pyproject.toml pins none of {missing}")
-    return [pins[p] for p in PACKAGES]
+    """PACKAGES at the versions this Python has, so both sides of the bridge run the same ones; one not
+    installed here (pybullet without the sim extra) is left out."""
+    pins = []
+    for p in PACKAGES:
+        try:
+            pins.append(f"{p}=={importlib.metadata.version(p)}")
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return pins
 
 
 def has_rospy(python: str | Path = sys.executable) -> bool:
