@@ -217,3 +217,28 @@ def test_ros1_bridge_reads_tf_static(procs, router, tmp_path):
             bus.close()
     finally:
         ros.stop()
+
+
+def test_ros2_bridge_reads_tf_static(procs, router):
+    """The same through `rlnav bridge ros2` (rmw_zenoh's layout), the robot played with rosbags."""
+    import time
+    from rlnav.bus import Bus
+    from test_bridge_ros2 import CODEC, RosSide, collect, scan_msg
+    procs.start("bridge", "ros2", "--connect", router, "--layout", "rmw_zenoh", "--profile", "burger_sim")
+    bus = Bus(connect=[router])
+    try:
+        ros = RosSide(bus, wire.Layout("rmw_zenoh", CODEC, zid="ffff"))
+        got = collect(bus, "rlnav/robot0/scan")
+        ranges = np.full(360, np.inf, dtype=np.float32)
+        ranges[180] = 1.0
+
+        def robot_publishes():
+            ros.put("/tf_static", wire.TF, tf_msg([("base_footprint", "base_link", 0.0, 0.010),
+                                                   ("base_link", "base_scan", -0.064, 0.121)]))
+            ros.put("/scan", wire.SCAN, scan_msg(time.time(), ranges))
+            return any(msg.decode_scan(g[0]).frame_id == "base_footprint" for g in got)
+        assert wait_for(robot_publishes, 20, step=0.1)
+        s = [msg.decode_scan(g[0]) for g in got][-1]
+        assert s.ranges[180] == pytest.approx(0.936, abs=1e-6) and np.isfinite(s.ranges).sum() == 1
+    finally:
+        bus.close()
