@@ -7,6 +7,8 @@
 #   ROS 1: ROS_MASTER_URI=http://turtlebot:11311 ROS_IP=<this host> docker compose --profile bridge-ros1 up bridge-ros1
 # Robots and remote services over TLS (certificates in ./tls, deploy/zenoh/make-certs.sh):
 #   docker compose --profile robots up -d router-robots
+# A second simulated robot (robot1, its own sim and planner) on the same router:
+#   docker compose --profile fleet up -d
 
 x-connect: &connect
   RLNAV_CONNECT: tcp/router:7447
@@ -65,6 +67,20 @@ services:
   planner:
     <<: *rlnav
     command: ["planner", "--planner", "dqn", "--robot", "robot0", "--model", "/models/dqn.rlnav"]
+    volumes: ["rlnav-models:/models:ro"]
+
+  # more robots on the one router, as `rlnav up --robots N` runs them on one machine: the fleet profile
+  # adds robot1; for robot<k>, copy these two services with robot<k> in their names and commands (a
+  # robot's keys are rlnav/<robot>/...; the dashboard finds every robot on the bus)
+  sim-robot1:
+    <<: *rlnav
+    profiles: ["fleet"]
+    command: ["sim", "--scenario", "scn1b,scn1c,scn2,scn3,scn4,scn1a", "--robot", "robot1"]
+
+  planner-robot1:
+    <<: *rlnav
+    profiles: ["fleet"]
+    command: ["planner", "--planner", "dqn", "--robot", "robot1", "--model", "/models/dqn.rlnav"]
     volumes: ["rlnav-models:/models:ro"]
 
   trainer:

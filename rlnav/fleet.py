@@ -30,6 +30,7 @@ import signal
 import sys
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -147,12 +148,24 @@ def robot_report(r: RobotStats, seconds: float) -> dict:
     dropped = sum(v for st in (last, r.sim_status) for v in (st.get("dropped") or {}).values() if isinstance(v, int))
     stale = (last.get("stale_stops", 0) - first.get("stale_stops", 0)
              + sum(1 for _, st in r.states[1:] if st.get("status") == "stale"))
+    # when (s into the window, by the state that said so): stalls of the whole machine hit every robot at once
+    stale_at = [round(rx - rx0, 1) for (rx, st), (_, prev) in zip(r.states[1:], r.states)
+                if st.get("stale_stops", 0) > prev.get("stale_stops", 0) or st.get("status") == "stale"]
     return {"cmd_hz": round(len(cmds) / seconds, 2), "scan_hz": round(len(scans) / seconds, 2),
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 1) if len(lat) else None,
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 1) if len(lat) else None,
             "latency_max_ms": round(float(lat.max()), 1) if len(lat) else None,
             "lost_cmds": lost_cmds, "scan_gaps": missed, "dropped": dropped, "stale_stops": stale,
-            "progress_m": round(r.best_progress, 2), "outcomes": dict(r.outcomes)}
+            "progress_m": round(r.best_progress, 2), "outcomes": dict(r.outcomes), "stale_at_s": stale_at}
+
+
+def dashboard_online(port: int) -> list[str] | None:
+    """The robots the dashboard lists as online (``GET /api/robots``)."""
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/robots", timeout=5) as r:
+            return sorted(x["name"] for x in json.loads(r.read()) if x.get("online"))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def keeps_real_time(row: dict) -> bool:
@@ -208,6 +221,7 @@ def measure(n: int, seconds: float, warmup: float, start_timeout: float, up_args
                 watch.poll()
             window = time.monotonic() - w0
             watch.poll()
+            out["dashboard_online"] = dashboard_online(http)
             cpu1 = {k: cpu_s(p) for k, p in procs.items()}
             cpu = sum(cpu1[k] - cpu0[k] for k in procs if cpu0.get(k) is not None and cpu1.get(k) is not None)
             out.update({
@@ -295,7 +309,8 @@ def print_fleet(r: dict) -> None:
         return
     print(f"N={r['robots']}: {r['seconds']} s measured after {r['start_s']} s to start; load average "
           f"{r['load_avg'][0]} -> {r['load_avg'][1]} on {r['cpus']} CPUs; rlnav up used {r['cpu_cores_used']} "
-          f"cores, {r['rss_mib_total']:.0f} MiB; bench queue overflow {r['bench_overflow']}")
+          f"cores, {r['rss_mib_total']:.0f} MiB; bench queue overflow {r['bench_overflow']}; the dashboard lists "
+          f"{len(r['dashboard_online'] or [])} robots online")
     cols = ("cmd_hz", "scan_hz", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_cmds", "scan_gaps",
             "dropped", "stale_stops", "progress_m")
     heads = ("cmd Hz", "scan Hz", "p50 ms", "p99 ms", "max ms", "lost cmd", "scan gaps", "dropped", "stale",
