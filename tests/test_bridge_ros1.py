@@ -228,13 +228,11 @@ def test_ros1_drive_scn1b_through_ros_topics(procs, router, roscore, ros_python,
     """A rospy stand-in robot (PyBullet world, /scan, /odom, /cmd_vel; move_base's plan and goal in
     map, with map -> odom on /tf) + `rlnav bridge ros1` + the planner reach scn1b's goal.
 
-    TEB, because DWA does not pass scn1b (the paper's Table 3, and ours: timeout). TEB needs 110-180 ms
-    a step on a loaded 2-core machine, more than the 0.1 s period, so robot and planner run in
-    lockstep: one period per command, each command answering the scan before it, whatever the load
-    (the robot repeats a scan only after 2 s without a command, so a planner that answers repeats
-    cannot double a step unless the whole loop stalls that long).
-    map -> odom is a translation: this TEB fails scn1b in a frame rotated by 0.2 rad even in one
-    process; the bridge's rotation is checked in the mapping test."""
+    The shipped DQN (DWA does not pass scn1b: the paper's Table 3, and ours), in lockstep: one period per
+    command, each command answering the scan before it, whatever the load (the robot repeats a scan
+    only after 2 s without a command, so a planner that answers repeats cannot double a step unless
+    the whole loop stalls that long). map -> odom is a translation; the bridge's rotation is checked
+    in the mapping test."""
     out_file = tmp_path / "outcome.json"
     # The bridge's own stop must not step the lockstep robot while a slow planner thinks.
     procs.start("bridge", "ros1", "--connect", router, "--profile", "burger_sim", "--cmd-timeout", "60",
@@ -243,7 +241,7 @@ def test_ros1_drive_scn1b_through_ros_topics(procs, router, roscore, ros_python,
                                          "--map-offset", "0.5", "-0.3", "0.0", "--lockstep", "--idle-repeat", "2",
                                          "--outcome-file", str(out_file)],
                      roscore.env)
-    procs.start("planner", "--planner", "teb", "--lockstep", "--profile", "burger_sim", "--connect", router)
+    procs.start("planner", "--planner", "dqn", "--lockstep", "--profile", "burger_sim", "--connect", router)
     bus = Bus(connect=[router])
     states = collect(bus, "rlnav/robot0/planner/state")
     try:

@@ -5,6 +5,7 @@ in the paper's worlds and in clutter of 250 boxes."""
 import math
 
 import numpy as np
+import pytest
 
 from rlnav.scenario import load_scenario
 from rlnav.sim.world import World, _circle_boxes
@@ -70,13 +71,15 @@ def within_a_millimetre(w: World, i: int, analytic: float, pybullet: float) -> b
     return all(-sd(t).min() <= MM for t in np.arange(min(start, end), end, 2 * MM))
 
 
-def test_analytic_lidar_within_a_millimetre_of_pybullet_on_10000_scans():
+@pytest.mark.parametrize("n", [1_000, pytest.param(10_000, marks=pytest.mark.slow)])
+def test_analytic_lidar_within_a_millimetre_of_pybullet_on_random_scans(n):
+    """1,000 scans by default, the 10,000 of the claim in the slow suite."""
     rng = np.random.default_rng(0)
     scans = beams = grazing = 0
     bad = []
     for sc in worlds():
         w = World(sc)
-        for _ in random_poses(w, 10_000 // 12 + 1, rng):
+        for _ in random_poses(w, n // 12 + 1, rng):
             a, b = w.analytic_ranges(), w.ranges()
             both = np.isfinite(a) & np.isfinite(b)
             same = (np.isinf(a) & np.isinf(b)) | (both & (np.abs(np.where(both, a, 0.0) - np.where(both, b, 0.0)) <= MM))
@@ -87,6 +90,6 @@ def test_analytic_lidar_within_a_millimetre_of_pybullet_on_10000_scans():
             scans += 1
             beams += a.size
         w.close()
-    assert scans >= 10_000
+    assert scans >= n
     assert not bad, f"{len(bad)} of {beams} beams off by more than 1 mm, e.g. {bad[:3]}"
     assert grazing < beams * 2e-3       # the grazing beams are rare
