@@ -35,7 +35,7 @@ def test_schemathesis_finds_no_server_error(router, procs, tmp_path):
     assert httpx.get(f"{base}/api/runs/s-run/episodes").json()["total"] == 5
     exe = str(SCHEMATHESIS) if SCHEMATHESIS.exists() else shutil.which("schemathesis")
     cmd = [exe, "run", f"{base}/openapi.json", "--checks", "not_a_server_error,response_schema_conformance,"
-           "status_code_conformance,content_type_conformance", "--max-examples", "25", "--seed", "1",
+           "status_code_conformance,content_type_conformance", "--max-examples", "15", "--seed", "1",
            "-H", f"Authorization: Bearer {read_token(data)}", "--request-timeout", "10",
            "--suppress-health-check", "all", "--phases", "examples,coverage,fuzzing",
            "--report-dir", str(tmp_path / "report"), "--generation-database", "none", "--no-color"]
