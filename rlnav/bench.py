@@ -7,6 +7,7 @@ Each benchmark lives beside what it measures (``services/<x>/bench.py``) and exp
 from __future__ import annotations
 
 import importlib
+import sys
 
 BENCHES: dict[str, tuple[str, str]] = {
     "sim": ("services.sim.bench", "simulator steps per second in one process, with a profile"),
@@ -33,9 +34,31 @@ def add_arguments(p) -> None:
         getattr(mod, f"add_{name}_arguments", mod.add_arguments)(bp)
 
 
+def _between_bars(out):
+    """``out`` for print() while a bench's bar (rlnav.log.progress, on stderr) may show: each line is
+    written with the bar cleared and drawn again after it, not across it on a terminal."""
+    from tqdm.contrib import DummyTqdmFile
+
+    class Lines(DummyTqdmFile):
+        # tqdm clears the bars on stderr for a write to stdout only when both are sys.stdout/sys.stderr
+        def __eq__(self, other):
+            return self._wrapped == getattr(other, "_wrapped", other)
+        __hash__ = object.__hash__
+
+    return Lines(out)
+
+
 def run(args) -> int:
     if getattr(args, "_bench_missing", None):
         print(f"rlnav bench {args.bench}: not available ({args._bench_missing})")
         return 2
     mod = importlib.import_module(args._bench_module)
-    return int(getattr(mod, f"run_{args.bench}", mod.run)(args) or 0)
+    out = sys.stdout
+    try:
+        sys.stdout = _between_bars(out)
+    except ImportError:         # no tqdm, no bar
+        pass
+    try:
+        return int(getattr(mod, f"run_{args.bench}", mod.run)(args) or 0)
+    finally:
+        sys.stdout = out

@@ -50,6 +50,14 @@ def setup(name: str | None = None) -> None:
         os.environ[ENV] = name.strip().lower()
 
 
+def progress(total: int | None, desc: str, unit: str = "run"):
+    """A bar of ``unit`` with its ETA on stderr (rlnav eval's runs, rlnav bench's measurements); the
+    lines and tables stay on stdout."""
+    from tqdm import tqdm
+    # shown after a second, so a refusal stays the one line it is
+    return tqdm(total=total, unit=unit, desc=desc, dynamic_ncols=True, file=sys.stderr, delay=1.0)
+
+
 log = logging.getLogger("rlnav")
 log.addHandler(_Stdout())
 log.propagate = False

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from rlnav import messages as msg
 from rlnav.bus import Bus
+from rlnav.log import progress
 from rlnav.procs import Supervisor, free_port, rlnav_argv, wait_port
 from rlnav.protocol import ANY_ROBOT, TrainerKeys, robot_of
 from rlnav.runtime import atomic_write
@@ -160,13 +161,16 @@ def run_soak(args) -> int:
             dead0 = supervisor_restarts(up_log)
             series = {n: [(0.0, v["rss_mib"])] for n, v in start.items()}
             next_sample = t0 + args.sample
+            bar = progress(round(60.0 * args.minutes), "bench soak", unit="s")
             while time.monotonic() < end and up.poll() is None:
                 time.sleep(min(2.0, max(0.0, end - time.monotonic())))
+                bar.update(min(round(time.monotonic() - t0), bar.total) - bar.n)
                 seen.update(children_of(up.pid).values())
                 if time.monotonic() >= next_sample:
                     next_sample += args.sample
                     for n, v in snapshot(up.pid).items():
                         series.setdefault(n, []).append((round(time.monotonic() - t0), v["rss_mib"]))
+            bar.close()
             restarts = supervisor_restarts(up_log) - dead0
             elapsed = time.monotonic() - t0
             final = snapshot(up.pid)

@@ -1,5 +1,5 @@
 """Log lines through `logging` with levels (--log-level, RLNAV_LOG_LEVEL), `rlnav --version`, the
-progress bar of `rlnav eval`, and `rlnav eval --paper` writing into a run folder of its own."""
+progress bars of `rlnav eval` and `rlnav bench`, and `rlnav eval --paper` writing into a run folder of its own."""
 
 import logging
 import os
@@ -76,6 +76,14 @@ def test_eval_shows_a_bar_with_an_eta(tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     assert "2/2 [" in p.stderr and "<" in p.stderr          # n/N [elapsed<eta, rate]
     assert "short_test dwa run 1 seed 1: reached" in p.stdout and "2/2" in p.stdout
+
+
+def test_bench_shows_a_bar_of_its_measurements_with_an_eta(tmp_path):
+    p = subprocess.run([*RLNAV, "bench", "sim", "--steps", "1000", "--clutter", "0"], cwd=REPO,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "bench sim: 100%" in p.stderr and "3/3 [" in p.stderr and "<" in p.stderr   # n/N [elapsed<eta, rate]
+    assert "bench sim: 1000 steps" in p.stdout and "3/3" not in p.stdout
 
 
 @pytest.mark.slow

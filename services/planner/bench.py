@@ -22,6 +22,7 @@ import numpy as np
 
 from rlnav import messages as m
 from rlnav.bus import Bus
+from rlnav.log import progress
 from rlnav.profile import PROFILES
 from rlnav.protocol import RobotKeys
 from rlnav.scenario import load_scenario
@@ -74,7 +75,8 @@ class SensedRobot(WorldRobot):
         return state
 
 
-def decision_times(plugins, n: int, tmp: Path) -> list[dict]:
+def decision_times(plugins, n: int, tmp: Path, done=lambda: None) -> list[dict]:
+    """``done()`` after each plugin is timed."""
     robot = SensedRobot(World(load_scenario("scn1b"), PROFILES["burger_sim"]))
     drive(PlannerCore("teb", PROFILES["burger_sim"]), robot, seed=0)
     world, states = robot.world, robot.sensed
@@ -100,11 +102,13 @@ def decision_times(plugins, n: int, tmp: Path) -> list[dict]:
         out.append({"plugin": name, "p50_us": pct(plug, 50), "p99_us": pct(plug, 99),
                     "core_p50_us": pct(core_t, 50), "core_p99_us": pct(core_t, 99),
                     "cpu_p50_us": pct(cpu, 50), "cpu_p99_us": pct(cpu, 99), "note": note})
+        done()
     world.close()
     return out
 
 
-def latency(planner: str, model: str | None, rates, seconds: float) -> list[dict]:
+def latency(planner: str, model: str | None, rates, seconds: float, done=lambda: None) -> list[dict]:
+    """``done()`` after each rate is measured."""
     kids = Supervisor(quiet=True)
     out = []
     try:
@@ -152,6 +156,7 @@ def latency(planner: str, model: str | None, rates, seconds: float) -> list[dict
                     cmds.drain()
                 out.append({"rate_hz": rate, "n": len(lat), "lost": lost,
                             "p50_us": pct(lat, 50) if lat else math.nan, "p99_us": pct(lat, 99) if lat else math.nan})
+                done()
         world.close()
     finally:
         kids.stop_all()
@@ -170,7 +175,9 @@ def run(args) -> int:
     import tempfile
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        rows = decision_times([x for x in args.plugins.split(",") if x], args.n, tmp)
+        plugins, rates = [x for x in args.plugins.split(",") if x], [float(x) for x in args.rates.split(",")]
+        bar = progress(len(plugins) + len(rates), "bench planner", unit="measurement")
+        rows = decision_times(plugins, args.n, tmp, bar.update)
         load = os.getloadavg()[0]
         print(f"decision time in process (the states of a drive through scn1b, 360 beams; load average {load:.1f} "
               f"on {os.cpu_count()} CPUs):")
@@ -181,7 +188,8 @@ def run(args) -> int:
                   f"{r['cpu_p99_us']:>9.0f}   {r['core_p50_us']:>9.0f} {r['core_p99_us']:>9.0f}   {r['note']}")
         planner = args.latency_planner
         model = model_for(planner, tmp)[0] if planner in ("dqn", "qlearning") else None
-        lat = latency(planner, model, [float(x) for x in args.rates.split(",")], args.seconds)
+        lat = latency(planner, model, rates, args.seconds, bar.update)
+        bar.close()
         print(f"scan-to-cmd_vel latency between processes over Zenoh (router, planner {planner} --lockstep):")
         for r in lat:
             print(f"  {r['rate_hz']:>5.0f} Hz: p50 {r['p50_us']:.0f} us, p99 {r['p99_us']:.0f} us "

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, add_bus_args
+from rlnav.log import progress
 from rlnav.metrics import barn_score, mean_std
 from rlnav.procs import ChildFailed, Supervisor, rlnav_argv, start_router
 from rlnav.protocol import EVAL_RESULTS, OUTCOMES, RobotKeys
@@ -91,13 +92,6 @@ def run_line(scenario: str, planner: str, rec: dict) -> str:
     t = f"{rec['time_s']:.1f} s" if rec.get("time_s") is not None else "-"
     return (f"  {scenario} {planner} run {rec['run']} seed {rec['seed']}: {rec['outcome']:<13} {t:>8}  "
             f"area {rec['path_area_m2']:.2f} m2  clearance {rec['min_clearance_m']:.3f} m")
-
-
-def progress(total: int | None, desc: str):
-    """A bar of runs with their ETA on stderr (the runs' lines and the tables stay on stdout)."""
-    from tqdm import tqdm
-    # shown after a second, so a refusal stays the one line it is
-    return tqdm(total=total, unit="run", desc=desc, dynamic_ncols=True, file=sys.stderr, delay=1.0)
 
 
 def _runs_of(scenario: str, runs: int | None) -> int | None:

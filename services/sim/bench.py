@@ -25,6 +25,7 @@ import numpy as np
 
 from rlnav import messages as msg
 from rlnav.bus import Bus
+from rlnav.log import progress
 from rlnav.procs import free_port, wait_port
 from rlnav.protocol import RobotKeys
 
@@ -91,10 +92,8 @@ def _generated(args) -> list:
             for s in parse_seeds(args.seeds)]
 
 
-def _many_bodies(args, worlds: list, cmds) -> None:
+def _many_bodies(args, worlds: list, cmds, bar) -> None:
     from rlnav.sim.world import LidarConfig, World
-    if args.clutter > 0:
-        worlds.append(clutter_world(args.clutter))
     for sc in worlds:
         world = World(sc, lidar=LidarConfig(beams=args.beams))
         n = len(sc.obstacles) + len(sc.walls)
@@ -102,9 +101,11 @@ def _many_bodies(args, worlds: list, cmds) -> None:
             rate = _stepping(world, cmds, scan)
             print(f"bench sim: {sc.name} ({n} bodies), {name}: {rate:,.0f} steps/s (target >= {MANY_TARGET:,} "
                   f"with {MANY_TARGET_BODIES} bodies)")
+            bar.update()
         world.close()
     if worlds:
         _builds(worlds[-1], World)
+        bar.update()
 
 
 def _builds(sc, World, n: int = 20) -> None:
@@ -149,6 +150,10 @@ def run_sim(args) -> int:
     except WorldError as e:
         print(f"rlnav bench sim: {e}", file=sys.stderr)
         return 2
+    if args.clutter > 0:
+        worlds.append(clutter_world(args.clutter))
+    # the measurements: the summary, one scan, the profile; two lidars in each world, their builds
+    bar = progress(3 + 2 * len(worlds) + bool(worlds), "bench sim", unit="measurement")
     world = World(load_scenario(args.scenario), lidar=LidarConfig(beams=args.beams))
     rng = np.random.default_rng(0)
     cmds = rng.uniform([0.0, -1.0], [1.0, 1.0], size=(max(args.steps, 200), 2))
@@ -170,6 +175,7 @@ def run_sim(args) -> int:
           f"= {args.steps / dt:,.0f} steps/s ({dt / args.steps * 1e3:.3f} ms/step); "
           f"the box was in lidar range (rays cast) on {world.casts / args.steps:.0%} of steps "
           f"(target >= {PAPER_TARGET:,} in the paper's worlds)")
+    bar.update()
     # Worst case: the box always in range, every step casts its rays.
     world.reset(0)
     world.x, world.y = -1.5, 0.3
@@ -178,6 +184,7 @@ def run_sim(args) -> int:
         world.ranges()
     ray = (time.perf_counter() - t0) / args.steps
     print(f"bench sim: one {args.beams}-beam scan with the box in range (rayTestBatch + numpy) {ray * 1e3:.3f} ms")
+    bar.update()
     prof = cProfile.Profile()
     prof.enable()
     loop(min(args.steps, 3000))
@@ -188,8 +195,10 @@ def run_sim(args) -> int:
     tt = sum(v[2] for v in st.stats.values())
     for (f, line, name), v in rows:
         print(f"  {v[2] / tt * 100:5.1f}%  {name} ({os.path.basename(f)}:{line})")
+    bar.update()
     world.close()
-    _many_bodies(args, worlds, cmds[:args.steps])
+    _many_bodies(args, worlds, cmds[:args.steps], bar)
+    bar.close()
     return 0
 
 
@@ -244,6 +253,7 @@ def _lockstep_client(bus: Bus, steps: int) -> float:
 
 
 def run_loop(args) -> int:
+    bar = progress(4, "bench loop", unit="measurement")
     # Peer to peer: the sim listens, this client connects to it directly (no router).
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -256,6 +266,7 @@ def run_loop(args) -> int:
     finally:
         _kill(sim)
     print(f"bench loop: lockstep peer to peer   {p2p:,.0f} steps/s (target >= 800)")
+    bar.update()
     # Through a router.
     rport = free_port()
     rep = f"tcp/127.0.0.1:{rport}"
@@ -269,10 +280,12 @@ def run_loop(args) -> int:
         finally:
             _kill(sim)
         print(f"bench loop: lockstep via router     {via:,.0f} steps/s (target >= 500)")
+        bar.update()
         # Real time: scans published faster than 10 Hz; an echo process answers each with a cmd_vel.
         echo = _spawn("services.sim.bench", "echo", rep)
         try:
             via_lat = _latency(rep, args.scans, args.rate)
+            bar.update()
         finally:
             _kill(echo)
     finally:
@@ -284,8 +297,10 @@ def run_loop(args) -> int:
     try:
         wait_port(port)
         p2p_lat = _latency(pep, args.scans, args.rate, mode="peer")
+        bar.update()
     finally:
         _kill(echo)
+    bar.close()
     for name, lat in (("via router", via_lat), ("peer to peer", p2p_lat)):
         p50, p99 = np.percentile(lat, [50, 99]) * 1e3
         print(f"bench loop: real-time scan -> cmd_vel latency over {len(lat)} scans at {args.rate:.0f} Hz, "

@@ -29,6 +29,8 @@ import time
 
 import numpy as np
 
+from rlnav.log import progress
+
 
 def add_arguments(p) -> None:
     p.add_argument("--parts", default="efficiency,sb3,throughput",
@@ -52,7 +54,8 @@ def add_arguments(p) -> None:
 BUDGET = {"default": 600, "paper": 1200}
 
 
-def efficiency(configs, agents, seeds, episodes, run_dir, say=print) -> dict:
+def efficiency(configs, agents, seeds, episodes, run_dir, say=print, done=lambda: None) -> dict:
+    """``done()`` after each training run."""
     from rlnav.agent.config import preset
     from services.trainer.train import train_in_process
     out = {}
@@ -74,6 +77,7 @@ def efficiency(configs, agents, seeds, episodes, run_dir, say=print) -> dict:
                              "best_success": s["best"].get("success"), "steps_per_s": s["steps_per_s"],
                              "model": s["out"]})
                 say(f"[bench] {agent} {name} seed {seed}: " + _words(runs[-1]))
+                done()
             med = {k: statistics.median(r[k] for r in runs) for k in ("episodes", "wall_s", "cpu_s", "steps")}
             out[f"{agent}/{name}"] = {"budget": budget, "runs": runs, "median": med,
                                       "reached": sum(r["reached"] for r in runs)}
@@ -257,9 +261,12 @@ def run(args) -> int:
     parts = [p.strip() for p in args.parts.split(",") if p.strip()]
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     res: dict = {"machine": {"cpus": __import__("os").cpu_count()}}
+    configs, agents = [c for c in args.configs.split(",") if c], [a for a in args.agents.split(",") if a]
+    # a bar of the training runs of efficiency and of each other part
+    bar = progress(("efficiency" in parts) * len(configs) * len(agents) * len(seeds)
+                   + sum(p in parts for p in ("sb3", "simreal", "throughput")), "bench train", unit="measurement")
     if "efficiency" in parts:
-        res["efficiency"] = efficiency([c for c in args.configs.split(",") if c],
-                                       [a for a in args.agents.split(",") if a], seeds, args.episodes, args.run_dir)
+        res["efficiency"] = efficiency(configs, agents, seeds, args.episodes, args.run_dir, done=bar.update)
     if "sb3" in parts:
         ours = None
         eff = res.get("efficiency", {}).get("dqn/default")
@@ -270,12 +277,16 @@ def run(args) -> int:
         elif args.ours_model:
             ours = {"model": args.ours_model, "wall_s": args.ours_wall_s}
         res["sb3"] = sb3(steps, ours)
+        bar.update()
     if "simreal" in parts:
         import os
         base = args.baseline_model if args.baseline_model and os.path.exists(args.baseline_model) else None
         res["simreal"] = simreal([x for x in args.simreal.split(",") if x], seeds[0], args.episodes, args.run_dir, base)
+        bar.update()
     if "throughput" in parts:
         res["throughput"] = throughput(args.throughput_seconds)
+        bar.update()
+    bar.close()
     print(json.dumps(res, indent=1))
     if args.json:
         from rlnav.runtime import atomic_write
