@@ -146,11 +146,14 @@ def robot_report(r: RobotStats, seconds: float) -> dict:
     arrived = int(np.searchsorted(cmds, rx1 + GRACE_S) - np.searchsorted(cmds, rx0 + GRACE_S))
     lost_cmds = max(0, last.get("commands", 0) - first.get("commands", 0) - arrived)
     dropped = sum(v for st in (last, r.sim_status) for v in (st.get("dropped") or {}).values() if isinstance(v, int))
-    stale = (last.get("stale_stops", 0) - first.get("stale_stops", 0)
-             + sum(1 for _, st in r.states[1:] if st.get("status") == "stale"))
-    # when (s into the window, by the state that said so): stalls of the whole machine hit every robot at once
-    stale_at = [round(rx - rx0, 1) for (rx, st), (_, prev) in zip(r.states[1:], r.states)
-                if st.get("stale_stops", 0) > prev.get("stale_stops", 0) or st.get("status") == "stale"]
+    # stale stops between two states: the watchdog's count, or at least one if the state says "stale"; and
+    # when (s into the window, by the state that said so): a stall of the whole machine hits every robot at once
+    stale, stale_at = 0, []
+    for (rx, st), (_, prev) in zip(r.states[1:], r.states):
+        k = max(st.get("stale_stops", 0) - prev.get("stale_stops", 0), int(st.get("status") == "stale"))
+        if k:
+            stale += k
+            stale_at.append(round(rx - rx0, 1))
     return {"cmd_hz": round(len(cmds) / seconds, 2), "scan_hz": round(len(scans) / seconds, 2),
             "latency_p50_ms": round(float(np.percentile(lat, 50)), 1) if len(lat) else None,
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 1) if len(lat) else None,
