@@ -242,3 +242,23 @@ def test_ros2_bridge_reads_tf_static(procs, router):
         assert s.ranges[180] == pytest.approx(0.936, abs=1e-6) and np.isfinite(s.ranges).sum() == 1
     finally:
         bus.close()
+
+
+def test_sim_simulates_the_waffle_as_its_footprint():
+    """The sim's Waffle is the prism over its polygon (0.077 m ahead of the base, 0.205 m behind), not
+    its 0.257 m circle: contact and clearance as the body is, in front and behind."""
+    from rlnav.scenario import load_scenario
+    from rlnav.sim.world import LidarConfig, World
+    w = World(load_scenario("scn2"), get_profile("turtlebot3_waffle"), LidarConfig())
+    try:
+        w.reset(0)
+        face = w.setup.obstacles[0].start[0] - w.setup.obstacles[0].size[0] / 2   # the box's face toward -x
+        for reach, yaw in ((0.077, 0.0), (0.205, math.pi)):
+            for gap in (0.01, -0.01):
+                w.x, w.y, w.yaw = face - reach - gap, w.setup.obstacles[0].start[1], yaw
+                w._place()
+                assert w._clearance() == pytest.approx(gap, abs=2e-3)    # PyBullet's hull margin: 1 mm
+                assert w._touching() == (gap < 0)
+                assert w._circle_clearance() < 0                          # the circle would have touched
+    finally:
+        w.close()

@@ -4,7 +4,8 @@ The robot is a differential-drive base the size of a TurtleBot3 Burger. Its moti
 model integrated exactly over each control period, with the profile's acceleration limits standing in
 for the motors; PyBullet holds every body and decides contact (``getClosestPoints`` of the robot's
 cylinder against each box and wall) and casts the lidar (``rayTestBatch``). The boxes move by their
-closed-form law (docs/scenarios.md), so the same seed gives the same run whatever the clock.
+closed-form law (docs/scenarios.md), so the same seed gives the same run whatever the clock. A profile
+with a footprint polygon (the Waffles) is the prism over it, in contact and clearance alike.
 
 Many bodies stay cheap: every body is a box standing on the floor, so the angle a body spans tells
 which beams can hit anything (only those are cast), and its distance which bodies can touch the robot
@@ -134,9 +135,7 @@ class World:
         self._box_sizes: list = []
         self.load(scenario)
         self._robot = pb.createMultiBody(
-            baseMass=0.0, physicsClientId=self.client,
-            baseCollisionShapeIndex=pb.createCollisionShape(
-                pb.GEOM_CYLINDER, radius=profile.radius, height=profile.height, physicsClientId=self.client),
+            baseMass=0.0, physicsClientId=self.client, baseCollisionShapeIndex=self._robot_shape(profile),
             basePosition=[0, 0, profile.height / 2])
         n = self.lidar.beams
         self.angle_increment = 2.0 * math.pi / n
@@ -147,6 +146,16 @@ class World:
         self.rng = np.random.default_rng(0)
 
     # ------------------------------------------------------------ building
+
+    def _robot_shape(self, p: RobotProfile) -> int:
+        """A cylinder of the profile's radius, or the prism over its footprint polygon (PyBullet makes a
+        convex hull of the corners: ROBOTIS' footprints are rectangles)."""
+        if not p.footprint:
+            return pb.createCollisionShape(pb.GEOM_CYLINDER, radius=p.radius, height=p.height,
+                                           physicsClientId=self.client)
+        h = p.height / 2
+        return pb.createCollisionShape(pb.GEOM_MESH, vertices=[[x, y, z] for x, y in p.footprint for z in (-h, h)],
+                                       physicsClientId=self.client)
 
     def load(self, scenario: Scenario) -> None:
         """Make ``scenario`` this world's (its walls now, its boxes on ``reset``): training on many
@@ -305,7 +314,29 @@ class World:
         return _circle_boxes(self.x, self.y, self.profile.radius, self._geo)
 
     def _clearance(self) -> float:
-        """Distance from the robot's body to the nearest box or wall (analytic, exact for boxes): the
+        """Distance from the robot's body to the nearest box or wall."""
+        return self._polygon_clearance() if self.profile.footprint else self._circle_clearance()
+
+    def _polygon_clearance(self) -> float:
+        """A polygon body's clearance, PyBullet's distance of its prism: asked of the body nearest the
+        circumscribed circle, then of every one no farther from that circle than the answer (the
+        polygon lies inside the circle and holds its centre, so no other can be nearer)."""
+        d = self._distances()
+        if not len(d):
+            return math.inf
+        bodies = self._boxes + self._walls
+
+        def dist(i: int, reach: float) -> float:
+            pts = pb.getClosestPoints(self._robot, bodies[i], distance=reach, physicsClientId=self.client)
+            return min((q[8] for q in pts), default=math.inf)
+        j = int(np.argmin(d))
+        out = dist(j, float(d[j]) + self.profile.radius + 1e-3)
+        for i in np.flatnonzero(d < out).tolist():
+            out = min(out, dist(i, out))
+        return out
+
+    def _circle_clearance(self) -> float:
+        """Distance from the circle of the profile's radius to the nearest box or wall (analytic, exact for boxes): the
         nearest few found all at once, then measured one by one, so the figure is the scalar one."""
         d = self._distances()
         if not len(d):
@@ -327,7 +358,7 @@ class World:
         """One lidar sweep: PyBullet's rayTestBatch from the lidar's height, cast only for the beams
         that can meet some body (the others hit nothing)."""
         L = self.lidar
-        if self._clearance() + self.profile.radius > L.range_max + 1e-6:
+        if self._circle_clearance() + self.profile.radius > L.range_max + 1e-6:
             # nothing lies within range, so no ray can hit (saves the batch)
             return L.drop(np.full(L.beams, np.inf), self.rng)
         cast = self._beams_near()
