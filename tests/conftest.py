@@ -18,6 +18,8 @@ RLNAV = [sys.executable, "-m", "rlnav.cli"]
 # Tests whose Debian packages `make test` installs or demands (.ci/system-packages): there a skip of
 # one of them would hide that the suite did not run what README says it runs, so it fails instead.
 SYSTEM_MARKERS = ("ros", "browser")
+# A TurtleBot3 owner's shell exports it; the planners and bridges the tests start must not take its profile.
+os.environ.pop("TURTLEBOT3_MODEL", None)
 
 
 @pytest.hookimpl(hookwrapper=True)
