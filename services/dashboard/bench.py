@@ -19,6 +19,7 @@ from pathlib import Path
 
 from rlnav import messages as msg
 from rlnav.bus import Bus, run_router
+from rlnav.log import progress
 from rlnav.procs import Supervisor, free_port, rlnav_argv, wait_port
 from rlnav.protocol import EpisodeRecord, Outcome, TrainerKeys
 
@@ -66,6 +67,7 @@ def run(args) -> int:
         dash = kids.start("dashboard", rlnav_argv("dashboard", "--port", str(hport), "--data-dir", tmp, "--connect", ep),
                           restart=False)
         base = f"http://127.0.0.1:{hport}"
+        bar = progress(7, "bench dashboard", unit="measurement")      # the ingest, then the six reads
         try:
             wait_port(hport, timeout=30, alive=lambda: dash.proc.poll() is None)
             payloads = [_record(i, args.steps) for i in range(args.episodes)]
@@ -93,6 +95,7 @@ def run(args) -> int:
                   f"({len(payloads[0]) / 1024:.1f} KiB each) published in {t_pub:.2f} s, all stored after "
                   f"{t_store:.2f} s: {stored / t_store:.0f} records/s; database {size / 1e6:.1f} MB, "
                   f"{size / max(stored, 1) / 1024:.1f} KiB per episode ({db.name} + WAL)")
+            bar.update()
             got = {e["episode"] for e in json.loads(_get(f"{base}/api/runs/bench/export.json"))} if stored else set()
             missing = sorted(set(range(args.episodes)) - got)
             if missing:
@@ -107,7 +110,9 @@ def run(args) -> int:
                                ("one episode + world", f"/api/episodes/{first}"), ("robots", "/api/robots")):
                 med, p95 = _latency(base + path, args.repeat)
                 print(f"GET {name:<28} median {med:7.2f} ms   p95 {p95:7.2f} ms")
+                bar.update()
         finally:
+            bar.close()
             kids.stop_all(timeout=30)
             stop.set()
     return 0
