@@ -119,10 +119,11 @@ class FleetWatch:
                 and r.states[-1][1].get("status") not in ("idle", "no_data")}
 
     def start_window(self) -> None:
-        """From now on: the last planner state is each robot's baseline, progress counts afresh."""
+        """From now on: planner states and progress count afresh (the window's first state is the baseline
+        of the counts, so that commands sent before the window are not taken for lost in it)."""
         self.poll(record=False)
         for r in self.robots.values():
-            r.best_progress, r.goal_start = 0.0, None
+            r.states, r.best_progress, r.goal_start = [], 0.0, None
 
 
 def latencies_ms(r: RobotStats) -> np.ndarray:
@@ -159,7 +160,10 @@ def robot_report(r: RobotStats, seconds: float) -> dict:
             "latency_p99_ms": round(float(np.percentile(lat, 99)), 1) if len(lat) else None,
             "latency_max_ms": round(float(lat.max()), 1) if len(lat) else None,
             "lost_cmds": lost_cmds, "scan_gaps": missed, "dropped": dropped, "stale_stops": stale,
-            "progress_m": round(r.best_progress, 2), "outcomes": dict(r.outcomes), "stale_at_s": stale_at}
+            "progress_m": round(r.best_progress, 2), "outcomes": dict(r.outcomes), "stale_at_s": stale_at,
+            # what the planner said it was doing, state by state (a robot that did not move says why)
+            "statuses": dict(collections.Counter(st.get("status") for _, st in r.states[1:])),
+            "recoveries": last.get("recoveries", 0) - first.get("recoveries", 0)}
 
 
 def dashboard_online(port: int) -> list[str] | None:
