@@ -15,6 +15,7 @@ import sysconfig
 import threading
 import time
 import tomllib
+import zipfile
 from importlib.metadata import packages_distributions
 
 import pytest
@@ -142,19 +143,46 @@ def wheel(tmp_path_factory):
     return w
 
 
-# in the default suite: about 8 s with the wheel's build (2 s)
-def test_the_installed_wheel_evaluates_a_shipped_scenario_from_another_folder(wheel, tmp_path):
-    # the wheel alone, its dependencies those of this venv (a .pth), so nothing is downloaded
-    venv = tmp_path / "venv"
+@pytest.fixture(scope="module")
+def installed(wheel, tmp_path_factory):
+    """A fresh venv holding the wheel alone, its dependencies those of this venv (a .pth), so nothing
+    is downloaded; and a folder away from the checkout to run it in."""
+    venv = tmp_path_factory.mktemp("installed") / "venv"
     bin_ = fresh_venv(venv, wheel, "--no-deps", "--no-index")
     site = subprocess.run([bin_ / "python", "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
                           check=True, capture_output=True, text=True).stdout.strip()
     (venv / site / "deps.pth").write_text(sysconfig.get_path("purelib") + "\n")
-    away = tmp_path / "elsewhere"
+    away = venv.parent / "elsewhere"
     away.mkdir()
-    p = subprocess.run([bin_ / "python", "-c", "import rlnav.resources as r; print(r.__file__)"], cwd=away,
-                       capture_output=True, text=True, env=clean_env(), timeout=60)
-    assert p.stdout.startswith(str(venv)), p.stdout + p.stderr      # the wheel's rlnav, not the checkout's
+    return venv, bin_, away
+
+
+# in the default suite: about 5 s with the wheel's build; the whole evaluation is slow, below
+def test_the_installed_wheel_finds_the_shipped_scenarios_and_models_from_another_folder(wheel, installed):
+    venv, bin_, away = installed
+    code = """
+import rlnav.resources as r
+from rlnav.control.core import PlannerCore
+from rlnav.profile import get_profile
+from rlnav.scenario import load_scenario
+assert load_scenario("scn1b").obstacles and load_scenario("office").walls   # office's from maps/office.yaml
+PlannerCore("dqn", get_profile("burger_sim"))  # the shipped model
+print(r.SCENARIO_DIR, r.MODELS_DIR)
+"""
+    p = subprocess.run([bin_ / "python", "-c", code], cwd=away, capture_output=True, text=True, env=clean_env(),
+                       timeout=60)
+    assert p.returncode == 0, p.stdout + p.stderr
+    site = venv.resolve()
+    assert all(d.startswith(f"{site}/") and "/site-packages/rlnav/_shipped/" in d for d in p.stdout.split()), p.stdout
+    # every shipped file is in the wheel, not only those
+    shipped = {f"rlnav/_shipped/{f}" for f in subprocess.run(["git", "ls-files", "scenarios", "models"], cwd=REPO,
+                                                              capture_output=True, text=True).stdout.split()}
+    assert shipped <= set(zipfile.ZipFile(wheel).namelist())
+
+
+@pytest.mark.slow          # about 6 s more (router, sim and planner processes), up to 25 s under load
+def test_the_installed_wheel_evaluates_a_shipped_scenario_from_another_folder(installed):
+    venv, bin_, away = installed
     p = subprocess.run([bin_ / "rlnav", "eval", "--scenario", "scn1b", "--planner", "dqn", "--runs", "1",
                         "--json", "out.json"], cwd=away, capture_output=True, text=True, env=clean_env(), timeout=120)
     assert p.returncode == 0, p.stdout + p.stderr
