@@ -103,7 +103,7 @@ def test_a_command_without_its_extra_says_which_in_one_line(argv, extra, tmp_pat
 # ---------------------------------------------------------------- the wheel, installed
 
 
-def build_wheel(out) -> "os.PathLike":
+def build_wheel(out):
     """The wheel of this working tree (its files git knows or would add), built from a copy so that no
     stale build/ of the checkout gets into it."""
     if shutil.which("git") is None or not (REPO / ".git").exists():
