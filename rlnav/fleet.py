@@ -230,10 +230,15 @@ def measure(n: int, seconds: float, warmup: float, start_timeout: float, up_args
             watch.poll()
             out["dashboard_online"] = dashboard_online(http)
             cpu1 = {k: cpu_s(p) for k, p in procs.items()}
-            cpu = sum(cpu1[k] - cpu0[k] for k in procs if cpu0.get(k) is not None and cpu1.get(k) is not None)
+            by_kind: collections.Counter = collections.Counter()   # sim, planner, router, dashboard
+            for k in procs:
+                if cpu0.get(k) is not None and cpu1.get(k) is not None:
+                    by_kind[k.split("-")[0]] += cpu1[k] - cpu0[k]
+            cpu = sum(by_kind.values())
             out.update({
                 "seconds": round(window, 1), "load_avg": [round(load0, 1), round(os.getloadavg()[0], 1)],
                 "cpus": os.cpu_count(), "cpu_cores_used": round(cpu / window, 2),
+                "cpu_cores_by_kind": {k: round(v / window, 3) for k, v in sorted(by_kind.items())},
                 "rss_mib_total": round(sum(rss_mib(p) or 0.0 for p in procs.values()), 1),
                 "bench_overflow": watch.overflow(),
                 "per_robot": {name: robot_report(watch.robots[name], window)
@@ -316,7 +321,7 @@ def print_fleet(r: dict) -> None:
         return
     print(f"N={r['robots']}: {r['seconds']} s measured after {r['start_s']} s to start; load average "
           f"{r['load_avg'][0]} -> {r['load_avg'][1]} on {r['cpus']} CPUs; rlnav up used {r['cpu_cores_used']} "
-          f"cores, {r['rss_mib_total']:.0f} MiB; bench queue overflow {r['bench_overflow']}; the dashboard lists "
+          f"cores ({', '.join(f'{k} {v}' for k, v in r['cpu_cores_by_kind'].items())}), {r['rss_mib_total']:.0f} MiB; bench queue overflow {r['bench_overflow']}; the dashboard lists "
           f"{len(r['dashboard_online'] or [])} robots online")
     cols = ("cmd_hz", "scan_hz", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_cmds", "scan_gaps",
             "dropped", "stale_stops", "progress_m")
