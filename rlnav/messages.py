@@ -121,7 +121,10 @@ def yaw_to_quat(yaw: float) -> dict:
 
 def quat_to_yaw(q: dict) -> float:
     x, y, z, w = (_num(q, k) for k in ("x", "y", "z", "w"))
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    if math.isnan(yaw):   # finite but huge components: their products overflow, and inf - inf is NaN
+        raise DecodeError("orientation is not a usable quaternion")
+    return yaw
 
 
 def pack(obj) -> bytes:
@@ -163,6 +166,13 @@ def _num(d, key, finite=True, default=None) -> float:
     v = float(v)
     if finite and not math.isfinite(v):
         raise DecodeError(f"field {key!r} is not finite")
+    return v
+
+
+def _int(d, key) -> int:
+    v = _get(d, key, None)
+    if isinstance(v, bool) or not isinstance(v, int):   # not through float: a seed past 2**53 would change
+        raise DecodeError(f"field {key!r} is not an integer")
     return v
 
 
@@ -369,7 +379,7 @@ def decode_episode(data: bytes) -> Episode:
     time_s = m.get("time_s")
     if time_s is not None:
         time_s = _num(m, "time_s")
-    return Episode(event=event, robot=_get(m, "robot", str), run=int(_num(m, "run")),
-                   seed=int(_num(m, "seed")), scenario=_get(m, "scenario", str),
+    return Episode(event=event, robot=_get(m, "robot", str), run=_int(m, "run"),
+                   seed=_int(m, "seed"), scenario=_get(m, "scenario", str),
                    stamp=_num(st, "sec") + _num(st, "nanosec") * 1e-9, outcome=outcome, time_s=time_s,
                    extra={k: v for k, v in m.items() if k not in _EPISODE_KEYS})
