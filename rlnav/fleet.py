@@ -37,6 +37,7 @@ import numpy as np
 
 from rlnav import messages as msg
 from rlnav.bus import Bus
+from rlnav.log import progress
 from rlnav.procs import Supervisor, free_port, rlnav_argv, wait_port
 from rlnav.protocol import ANY_ROBOT, robot_of
 from rlnav.runtime import atomic_write
@@ -298,13 +299,18 @@ def run_fleet(args) -> int:
         print("rlnav bench fleet: --seconds must be positive and --warmup not negative", file=sys.stderr)
         return 2
     report = {"command": "rlnav bench fleet " + " ".join(sys.argv[3:]), "min_rate_hz": MIN_RATE_HZ, "fleets": []}
+    bar = progress(len(sizes), "bench fleet", unit="fleet")
     for n in sizes:
         try:
             r = measure(n, args.seconds, args.warmup, args.start_timeout, args.up_arg)
         except (TimeoutError, OSError) as e:
             r = {"robots": n, "error": str(e)}
         report["fleets"].append(r)
+        bar.update()
+        bar.clear()
         print_fleet(r)
+        bar.refresh()
+    bar.close()
     ok = [f["robots"] for f in report["fleets"] if f.get("keeps_real_time")]
     failed = [f["robots"] for f in report["fleets"] if not f.get("keeps_real_time")]
     report["floor"] = min(failed) if failed else None
