@@ -27,18 +27,21 @@ class Evaluator:
     def __init__(self, cfg: TrainConfig, lidar: LidarConfig | None = None, perturbation: Perturbation | None = None):
         """``lidar`` and ``perturbation``: evaluate on a perturbed world (default: the clean one)."""
         self.cfg = cfg
-        self.envs: dict[str, NavCore] = {}
+        self.core: NavCore | None = None
         self.lidar, self.perturbation = lidar, perturbation
 
     def env(self, scenario: str) -> NavCore:
-        if scenario not in self.envs:
+        """The one environment of every evaluation, switched to ``scenario``: a PyBullet world is tens of
+        MiB, so the evaluator holds one, not one per scenario evaluated."""
+        if self.core is None:
             ec = env_config(self.cfg, scenario, train=False)
             if self.lidar is not None:
                 ec.lidar = self.lidar
             if self.perturbation is not None:
                 ec.perturbation = self.perturbation
-            self.envs[scenario] = NavCore(ec)
-        return self.envs[scenario]
+            self.core = NavCore(ec)
+        self.core.set_stage(scenario)
+        return self.core
 
     @staticmethod
     def _driver(model: ModelFile, env: NavCore, as_trained: bool):
@@ -95,5 +98,5 @@ class Evaluator:
                 "outcomes": dict(outcomes), "driver": "policy" if as_trained else "planner"}
 
     def close(self) -> None:
-        for e in self.envs.values():
-            e.close()
+        if self.core is not None:
+            self.core.close()
