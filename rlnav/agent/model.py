@@ -55,6 +55,8 @@ def code_version() -> str:
     """``rlnav <version>`` plus the git commit when run from a checkout (``.dirty`` when the code that
     learns and simulates differs from that commit); once per process, as the loaded code is fixed."""
     here = Path(__file__).resolve().parents[2]
+    if not (here / ".git").exists():     # an installed package: site-packages, maybe inside another repo
+        return f"rlnav {__version__}"
     try:
         sha = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here, capture_output=True,
                              text=True, timeout=2).stdout.strip()
