@@ -46,7 +46,7 @@ from rlnav.up import robot_count, robot_names
 
 MIN_RATE_HZ = 9.5        # the floor: a robot below it (or stopped for stale data) does not keep real time
 SCAN_PERIOD_S = 0.1
-GRACE_S = 0.05
+GRACE_S = 0.05          # a planner state may overtake the command sent just before it; the next is 0.1 s later
 QUEUE = 1 << 16          # samples the bench may hold between two reads (16 robots x 20/s for 200 s)
 
 
@@ -144,7 +144,6 @@ def robot_report(r: RobotStats, seconds: float) -> dict:
     missed = int(np.maximum(np.round(gaps[gaps > 1.5 * SCAN_PERIOD_S] / SCAN_PERIOD_S) - 1, 1).sum()) if len(gaps) else 0
     (rx0, first), (rx1, last) = (r.states[0], r.states[-1]) if r.states else ((0.0, {}), (0.0, {}))
     # the cmd_vel the planner says it sent between two of its states, against those that arrived between
-    # (a state may overtake the command sent just before it: half a period of grace, less than the next)
     arrived = int(np.searchsorted(cmds, rx1 + GRACE_S) - np.searchsorted(cmds, rx0 + GRACE_S))
     lost_cmds = max(0, last.get("commands", 0) - first.get("commands", 0) - arrived)
     dropped = sum(v for st in (last, r.sim_status) for v in (st.get("dropped") or {}).values() if isinstance(v, int))
