@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from rosbags.typesys import Stores, get_typestore
 
 from services.bridges.core import ROS2_LAYOUTS
+from services.bridges.ros2 import nav2_types
 
 LAYOUTS = ROS2_LAYOUTS
 STORES = {"jazzy": Stores.ROS2_JAZZY, "humble": Stores.ROS2_HUMBLE}
@@ -34,6 +35,7 @@ CDR_LE_HEADER = b"\x00\x01\x00\x00"
 SCAN, ODOM, PATH, POSE, TF = ("sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry", "nav_msgs/msg/Path",
                               "geometry_msgs/msg/PoseStamped", "tf2_msgs/msg/TFMessage")
 TWIST, TWIST_STAMPED, STRING = "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped", "std_msgs/msg/String"
+MAP, GOAL_STATUS_ARRAY = "nav_msgs/msg/OccupancyGrid", "action_msgs/msg/GoalStatusArray"
 
 
 class WireError(ValueError):
@@ -63,6 +65,7 @@ class Codec:
     def __init__(self, distro: str = "jazzy"):
         self.distro = distro
         self.store = get_typestore(STORES[distro])
+        nav2_types.register(self.store, distro)     # FollowPath, NavigateToPose, CancelGoal
         self.types = self.store.types
 
     def type_hash(self, typename: str) -> str:
@@ -86,7 +89,7 @@ class Endpoint:
     """One topic of the bridge on the ROS 2 side."""
     topic: str                 # fully qualified ROS name, e.g. /scan
     typename: str              # e.g. sensor_msgs/msg/LaserScan
-    kind: str                  # "MP" (we publish) or "MS" (we subscribe)
+    kind: str                  # "MP" (we publish), "MS" (we subscribe) or "SS" (we serve)
     entity_id: int = 0
     seq: int = 0               # rmw_zenoh sequence number of our last sample
     gid: bytes = b"\x00" * 16
@@ -122,7 +125,7 @@ class Layout:
         return f"{self.domain}/{name}/{dds_type(ep.typename)}/{self.codec.type_hash(ep.typename)}"
 
     def subscribe_key(self, ep: Endpoint) -> str:
-        """What we subscribe to: any type hash in rmw_zenoh (a distro's hash may differ from ours)."""
+        """What we subscribe to (or serve): any type hash in rmw_zenoh (a distro's hash may differ from ours)."""
         if not self.rmw:
             return self.key(ep)
         return f"{self.domain}/{ep.topic.strip('/')}/{dds_type(ep.typename)}/*"
@@ -132,6 +135,14 @@ class Layout:
             return None
         ep.seq += 1
         return ATTACHMENT.pack(ep.seq, int(stamp_ns), 16, ep.gid)
+
+    def reply_attachment(self, request_attachment: bytes | None, stamp_ns: int) -> bytes | None:
+        """A service reply's: rmw_zenoh echoes the request's sequence number and client GID (the
+        client matches the reply by them) with the reply's own timestamp; zenoh-bridge-ros2dds needs none."""
+        if not self.rmw:
+            return None
+        seq, _, gid = parse_attachment(request_attachment)
+        return ATTACHMENT.pack(seq, int(stamp_ns), 16, gid)
 
     # ------------------------------------------------------------ liveliness (rmw_zenoh only)
 
