@@ -324,10 +324,11 @@ def print_fleet(r: dict) -> None:
     if "error" in r:
         print(f"N={r['robots']}: no figures: {r['error']}")
         return
+    listed = len(r["dashboard_online"] or [])
     print(f"N={r['robots']}: {r['seconds']} s measured after {r['start_s']} s to start; load average "
           f"{r['load_avg'][0]} -> {r['load_avg'][1]} on {r['cpus']} CPUs; rlnav up used {r['cpu_cores_used']} "
           f"cores ({', '.join(f'{k} {v}' for k, v in r['cpu_cores_by_kind'].items())}), {r['rss_mib_total']:.0f} MiB; bench queue overflow {r['bench_overflow']}; the dashboard lists "
-          f"{len(r['dashboard_online'] or [])} robots online")
+          f"{listed} robot{'' if listed == 1 else 's'} online")
     cols = ("cmd_hz", "scan_hz", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_cmds", "scan_gaps",
             "dropped", "stale_stops", "progress_m")
     heads = ("cmd Hz", "scan Hz", "p50 ms", "p99 ms", "max ms", "lost cmd", "scan gaps", "dropped", "stale",
