@@ -76,7 +76,8 @@ def robot_children(args, conn: list[str], model: str | None, n: int) -> list[tup
             sim.append("--lockstep")
         out.append((child_name("sim", robot), sim))
         if _have("services.planner.service"):
-            pargs = ["planner", "--planner", planner, "--robot", robot, *conn]
+            # the sim's own profile: a TURTLEBOT3_MODEL in the shell is for a real robot, not this sim
+            pargs = ["planner", "--planner", planner, "--robot", robot, "--profile", "burger_sim", *conn]
             if model and planner == "dqn":        # the shipped model is a DQN's: no other plugin takes it
                 pargs += ["--model", model]
             if args.lockstep_robot:

@@ -46,7 +46,8 @@ def test_one_robot_is_started_as_before():
     scenarios = args.scenarios
     assert up.robot_children(args, conn, model, up.robot_count(args.robots)) == [
         ("sim", ["sim", "--scenario", scenarios, "--robot", "robot0", *conn]),
-        ("planner", ["planner", "--planner", "dqn", "--robot", "robot0", *conn, "--model", model])]
+        ("planner", ["planner", "--planner", "dqn", "--robot", "robot0", "--profile", "burger_sim", *conn,
+                     "--model", model])]
 
 
 def test_each_robot_has_its_own_sim_and_planner_and_starts_at_another_scenario():
@@ -55,7 +56,8 @@ def test_each_robot_has_its_own_sim_and_planner_and_starts_at_another_scenario()
     assert list(kids) == ["sim", "planner", "sim-robot1", "planner-robot1", "sim-robot2", "planner-robot2"]
     assert kids["sim-robot1"] == ["sim", "--scenario", "b,a", "--robot", "robot1", "--lockstep"]
     assert kids["sim-robot2"][2] == "a,b"
-    assert kids["planner-robot2"] == ["planner", "--planner", "dwa", "--robot", "robot2", "--lockstep"]
+    assert kids["planner-robot2"] == ["planner", "--planner", "dwa", "--robot", "robot2", "--profile", "burger_sim",
+                                      "--lockstep"]
     assert fleet.fleet_sizes("1,4,8,16") == [1, 4, 8, 16]
 
 
