@@ -70,6 +70,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                     help="ROS 2 distribution whose message definitions (and RIHS01 hashes) to use")
     r2.add_argument("--twist-stamped", action="store_true",
                     help="send geometry_msgs/TwistStamped on cmd_vel (Nav2 on Jazzy can use it)")
+    r2.add_argument("--follow-path-action", default="/follow_path",
+                    help="serve Nav2's FollowPath action here, as its controller server does ('': not served)")
+    r2.add_argument("--navigate-action", default="/navigate_to_pose",
+                    help="serve Nav2's NavigateToPose action here ('': not served, e.g. where bt_navigator runs)")
+    r2.add_argument("--map-topic", default="/map",
+                    help="nav_msgs/OccupancyGrid NavigateToPose goals are planned on (navfn); none: a straight line")
     r2.add_argument("--ros-connect", action="append", default=None, metavar="ENDPOINT",
                     help="a separate Zenoh endpoint for the ROS side (e.g. the robot's rmw_zenohd); "
                          "default: the same session as the rlnav keys")

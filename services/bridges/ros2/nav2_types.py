@@ -95,8 +95,12 @@ string behavior_tree
 ---
 #result definition
 
-# Error codes (the rest of the list left out here: constants are neither on the wire nor in the hash)
+# Error codes
+# Note: The expected priority order of the errors should match the message order
 uint16 NONE=0
+uint16 UNKNOWN=9000
+uint16 FAILED_TO_LOAD_BEHAVIOR_TREE=9001
+uint16 TF_ERROR=9002
 
 uint16 error_code
 string error_msg

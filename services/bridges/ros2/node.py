@@ -4,9 +4,10 @@ The robot reaches the Zenoh network through ``zenoh-bridge-ros2dds`` (DDS robots
 itself; this process needs no ROS 2 installation. ROS -> rlnav: ``/scan``, ``/odom``, ``/plan``,
 ``/goal_pose`` (Nav2's names), ``/tf`` for ``map -> odom`` and ``/tf_static`` for the laser's place on
 the base (live samples only: a bridge started after the robot's static broadcaster uses the profile's
-laser offset until it is published again); rlnav -> ROS: ``/cmd_vel`` (Twist, or
-TwistStamped) and the goal's status on ``/rlnav/goal_status`` (std_msgs/String). Unmappable samples are
-dropped and counted (``rlnav/<robot>/bridge/status``); Zenoh client sessions reconnect by themselves.
+laser offset until it is published again), ``/map`` for the goals it plans; rlnav -> ROS: ``/cmd_vel``
+(Twist, or TwistStamped) and the goal's status on ``/rlnav/goal_status`` (std_msgs/String). Nav2's
+``FollowPath`` and ``NavigateToPose`` actions: actions.py. Unmappable samples are dropped and counted
+(``rlnav/<robot>/bridge/status``); Zenoh client sessions reconnect by themselves.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from rlnav.protocol import RobotKeys
 from rlnav.runtime import stop_on_signals
 from services.bridges import core
 from services.bridges.bridge import Bridge
+from services.bridges.navigate import GoalPlanner
 from services.bridges.ros2 import wire
+from services.bridges.ros2.actions import Nav2Actions
 from rlnav.log import log
 
 PERIOD_S = 0.1
@@ -35,7 +38,9 @@ class Ros2Bridge(Bridge):
 
     def __init__(self, args, bus: Bus, ros: Bus):
         self.args, self.bus, self.ros, self.keys = args, bus, ros, RobotKeys(args.robot)
+        self.actions: Nav2Actions | None = None
         self.core = core.BridgeCore(core.config_from_args(args))
+        self.goal_planner = GoalPlanner(self.core)
         self.lock = threading.Lock()
         self.codec = wire.Codec(args.distro)
         self.layout = wire.Layout(args.layout, self.codec, args.domain, args.namespace, args.node_name,
@@ -48,7 +53,8 @@ class Ros2Bridge(Bridge):
                   (args.plan_topic, wire.PATH, "plan", self.on_plan),
                   (args.goal_topic, wire.POSE, "goal", self.on_goal),
                   (args.tf_topic, wire.TF, "tf", self.core.mapper.tf),
-                  (args.tf_static_topic, wire.TF, "tf_static", self.core.mapper.tf_static)]
+                  (args.tf_static_topic, wire.TF, "tf_static", self.core.mapper.tf_static),
+                  (args.map_topic, wire.MAP, "map", self.goal_planner.set_map)]
         self.tokens = []
         self.pubs: dict[str, zenoh.Publisher] = {}
         if self.layout.rmw:
@@ -65,9 +71,12 @@ class Ros2Bridge(Bridge):
             handle = self.guard(name, fn)
             ros.on(key, self._decoder(typename, name), lambda _key, m, handle=handle: handle(m),
                    maxsize=16 if name.startswith("tf") else 2)
+        self.actions = (Nav2Actions(self, args.follow_path_action, args.navigate_action)
+                        if args.follow_path_action or args.navigate_action else None)
         bus.on(self.keys.cmd_vel, msg.decode_twist, self.on_cmd, maxsize=4)
-        bus.on(self.keys.goal_status, core.decode_status, self.on_planner_status, maxsize=8)
-        bus.on(self.keys.planner_state, core.decode_status, self.on_planner_status, maxsize=8)
+        # the planner's reason travels with its status: an action's goal ends with it
+        bus.on(self.keys.goal_status, core.decode_status_reason, self.on_planner_status, maxsize=8)
+        bus.on(self.keys.planner_state, core.decode_status_reason, self.on_planner_status, maxsize=8)
 
     def _decoder(self, typename: str, topic: str):
         def decode(data: bytes):
@@ -80,6 +89,16 @@ class Ros2Bridge(Bridge):
         return decode
 
     # guard, ROS -> rlnav, on_cmd, on_planner_status, tick and status: bridge.Bridge
+
+    def on_plan(self, m) -> None:
+        if self.actions is not None and self.actions.active:
+            return          # a FollowPath or NavigateToPose goal's path wins over /plan (Nav2's planner's)
+        super().on_plan(m)
+
+    def tick(self) -> None:
+        super().tick()
+        if self.actions is not None:
+            self.actions.update()
 
     # ------------------------------------------------------------ rlnav -> ROS
 
@@ -112,9 +131,12 @@ class Ros2Bridge(Bridge):
             self.put_ros(self.status_ep, self.codec.types[wire.STRING](data=change))
 
     def extra_status(self) -> dict:
-        return {"layout": self.layout.name, "inputs": self.input_keys, "cmd_key": self.layout.key(self.cmd_ep)}
+        return {"layout": self.layout.name, "inputs": self.input_keys, "cmd_key": self.layout.key(self.cmd_ep),
+                **(self.actions.status() if self.actions is not None else {})}
 
     def close(self) -> None:
+        if self.actions is not None:
+            self.actions.close()
         for t in self.tokens:
             try:
                 t.undeclare()
