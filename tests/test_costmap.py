@@ -76,13 +76,13 @@ def test_marks_behind_a_nearer_return_stay_and_leave_with_the_window():
 BOX = [{"size": [0.4, 1.2, 1.0], "position": [1.5, 0.0]}]   # across the straight way, not in the map
 
 
-def handler(obstacles, goal, replan: bool = True):
+def handler(obstacles, goal, replan: bool = True, background: bool = False):
     """A world whose map has none of ``obstacles``, and a goal handler following its run."""
     w = World(parse_scenario({
         "name": "replan", "world": {"bounds": [[-3.0, -3.0], [6.0, 3.0]], "walls": []},
         "robot": {"start": [0.0, 0.0, 0.0]}, "goals": [goal], "obstacles": obstacles, "runs": 1}), PROFILE)
     w.reset(0)
-    g = GoalHandler(PlannerCore("dwa", PROFILE), replan=replan)
+    g = GoalHandler(PlannerCore("dwa", PROFILE), replan=replan, background=background)
     g.start_run(RunStart(0, 0.0, w.plan, w.goals), lockstep=False)
     return w, g
 
@@ -102,6 +102,29 @@ def test_the_plan_is_replanned_around_an_unmapped_box():
     assert g.core.plan is plan
     g.maybe_replan(1.0, (w.x, w.y, w.yaw), w.scan())           # a plan clear of the marks is kept
     assert g.core.plan is plan
+
+
+def test_a_background_search_hands_over_the_same_plan_on_a_later_step():
+    """Real time: the search runs beside the control loop, so the step that starts it keeps the old
+    plan, and a later one takes the search's plan: the one the search in line finds."""
+    w, inline = handler(BOX, [3.5, 0.0])
+    inline.maybe_replan(0.0, (w.x, w.y, w.yaw), w.scan())
+    _, g = handler(BOX, [3.5, 0.0], background=True)
+    through = g.core.plan
+    g.maybe_replan(0.0, (w.x, w.y, w.yaw), w.scan())
+    assert g.core.plan is through                              # searching: the old plan drives on
+    g.replanner._job[0].result(timeout=30)
+    g.maybe_replan(0.1, (w.x, w.y, w.yaw), w.scan())
+    assert np.array_equal(g.core.plan, inline.core.plan)
+    # a new run drops a search under way for the run before
+    g.replanner.last = -math.inf
+    g.core.replace_plan(through)
+    g.maybe_replan(2.0, (w.x, w.y, w.yaw), w.scan())
+    job = g.replanner._job[0]
+    g.start_run(RunStart(1, 3.0, through, w.goals), lockstep=False)
+    job.result(timeout=30)
+    g.maybe_replan(3.1, (w.x, w.y, w.yaw), w.scan())
+    assert np.array_equal(g.core.plan, through)                # not the dropped search's plan
 
 
 def test_replanning_off_keeps_the_plan():

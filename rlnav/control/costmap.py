@@ -126,11 +126,19 @@ class Replanner:
     """Replanning on a rolling costmap, for the planner's goal handler and the training environment
     alike (rlnav/control/goals.py says how): each scan is marked; every ``period`` seconds on the clock of
     ``now``, a plan that runs through a lethal cell ahead of the robot is planned again, from the robot
-    through the goals left."""
+    through the goals left.
 
-    def __init__(self, inflation: float, period: float = 1.0):
+    ``background``: the search runs in a thread of its own on a copy of the costmap, and its plan is
+    handed over by a later step (as Nav2's planner server runs beside its controller): a search takes
+    tens to hundreds of milliseconds, longer than a control period, and a real-time loop must not
+    wait for it. Lockstep and training keep it in line, so that a run is the same every time."""
+
+    def __init__(self, inflation: float, period: float = 1.0, background: bool = False):
         self.period = period
         self.costmap = Costmap(inflation)
+        self.background = background
+        self._pool = None
+        self._job = None                          # background: the search under way
         self.reset()
 
     def reset(self) -> None:
@@ -138,6 +146,28 @@ class Replanner:
         self.last = -math.inf
         self.failing_since: float | None = None   # the first of the replans failing in a row
         self.no_plan: str | None = None           # why the goals cannot be reached, once they cannot
+        self._job = None                          # a search for the run before is not this run's
+
+    def _search(self, pose, goals):
+        """A plan (or the NoPathError) for ``pose`` and ``goals`` now; None while it runs in the background."""
+        if not self.background:
+            return _search_or_error(self.costmap, pose, goals)
+        if self._pool is None:
+            import concurrent.futures
+            self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="replan")
+        snapshot = Costmap.__new__(Costmap)
+        snapshot.__dict__.update(self.costmap.__dict__, marks=self.costmap.marks.copy())
+        self._job = (self._pool.submit(_search_or_error, snapshot, tuple(pose), list(goals)), list(goals))
+        return None
+
+    def _outcome(self, now: float, goals, result) -> np.ndarray | None:
+        if isinstance(result, global_planner.NoPathError):
+            self.failing_since = now if self.failing_since is None else self.failing_since
+            if now - self.failing_since >= NO_PLAN_AFTER_S:
+                self.no_plan = f"no path to goal ({goals[-1][0]:.3g}, {goals[-1][1]:.3g}) for {NO_PLAN_AFTER_S:g} s: {result}"
+            return None
+        self.failing_since = None
+        return result
 
     def step(self, now: float, pose, scan: Scan, plan: np.ndarray, goals) -> np.ndarray | None:
         """The new plan, or None to keep ``plan``; replans failing for :data:`NO_PLAN_AFTER_S` set
@@ -145,6 +175,14 @@ class Replanner:
         if self.no_plan is not None:
             return None
         self.costmap.update(pose, scan)
+        if self._job is not None:
+            job, asked = self._job
+            if not job.done():
+                return None
+            self._job = None
+            if asked == list(goals):
+                return self._outcome(now, goals, job.result())
+            self.last = -math.inf                  # a goal was reached meanwhile: search again
         if now - self.last < self.period:
             return None
         self.last = now
@@ -156,12 +194,12 @@ class Replanner:
         if not self.costmap.blocked(ahead):
             self.failing_since = None
             return None
-        try:
-            new = plan_on_costmap(self.costmap, pose, goals)
-        except global_planner.NoPathError as e:
-            self.failing_since = now if self.failing_since is None else self.failing_since
-            if now - self.failing_since >= NO_PLAN_AFTER_S:
-                self.no_plan = f"no path to goal ({goals[-1][0]:.3g}, {goals[-1][1]:.3g}) for {NO_PLAN_AFTER_S:g} s: {e}"
-            return None
-        self.failing_since = None
-        return new
+        result = self._search(pose, goals)
+        return None if result is None else self._outcome(now, goals, result)
+
+
+def _search_or_error(costmap: Costmap, pose, goals):
+    try:
+        return plan_on_costmap(costmap, pose, goals)
+    except global_planner.NoPathError as e:
+        return e

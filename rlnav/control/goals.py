@@ -69,10 +69,11 @@ class GoalHandler:
     """See the module docstring. A plan or goal it cannot use raises ValueError (or the global
     planner's NoPathError): the caller drops and counts it."""
 
-    def __init__(self, core: PlannerCore, replan: bool = False, replan_period: float = 1.0):
+    def __init__(self, core: PlannerCore, replan: bool = False, replan_period: float = 1.0, background: bool = False):
+        """``background``: search in a thread beside the control loop (real time; see :class:`Replanner`)."""
         self.core = core
         self.replan = replan
-        self.replanner = Replanner(core.profile.radius, replan_period)
+        self.replanner = Replanner(core.profile.radius, replan_period, background)
         self.run: RunStart | None = None          # the run followed
         self.pending: dict[int, RunStart] = {}    # lockstep: runs started whose first state is yet to come
         self.followed: np.ndarray | None = None   # the last plan given from outside (not a replan)

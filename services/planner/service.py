@@ -62,7 +62,7 @@ class PlannerNode:
     def __init__(self, bus: Bus, core: PlannerCore, robot: str, lockstep: bool, rate: float,
                  replan: bool = False, replan_period: float = 1.0, stop_lead: float = STOP_LEAD_S):
         self.bus, self.core, self.keys = bus, core, RobotKeys(robot)
-        self.goals = GoalHandler(core, replan, replan_period)
+        self.goals = GoalHandler(core, replan, replan_period, background=not lockstep)
         self.lockstep, self.period = lockstep, 1.0 / rate
         # real time: the stale watchdog's state, shared with its thread under ``cv``
         self.stop_lead = stop_lead
