@@ -217,8 +217,8 @@ def test_nav2_actions_goals_rejections_preemption_cancel(procs, router, layout_n
         threading.Thread(target=robot, daemon=True).start()
         assert wait_for(lambda: out["bridge/status"] and msg.unpack(out["bridge/status"][-1][0])["forwarded"].get("odom"))
 
-        def rejection():
-            return msg.unpack(out["bridge/status"][-1][0]).get("last_rejection") or ""
+        def rejections():
+            return " | ".join(msg.unpack(out["bridge/status"][-1][0]).get("rejections", []))
         bad = [(follow, follow_path_goal([]), "path is empty"),
                (follow, follow_path_goal([(0.5, 0.0), (float("nan"), 1.0)]), "non-finite"),
                (follow, follow_path_goal([(0.5, 0.0)], frame="camera"), "'camera' is neither"),
@@ -226,7 +226,7 @@ def test_nav2_actions_goals_rejections_preemption_cancel(procs, router, layout_n
                (nav, navigate_goal(float("nan"), 0.0), "non-finite")]
         for n, (client, goal, why) in enumerate(bad, start=1):
             assert client.send(n, goal) is False
-            assert wait_for(lambda: why in rejection(), 5), (why, rejection())
+        assert wait_for(lambda: all(why in rejections() for _, _, why in bad), 5), rejections()
 
         # FollowPath as bt_navigator sends it: the path is the plan, its end the goal
         path = [(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)]

@@ -251,7 +251,7 @@ class Nav2Actions:
         self.bridge, self.codec = bridge, bridge.codec
         self.lock = threading.Lock()
         self.current: Goal | None = None
-        self.last_rejection: str | None = None
+        self.rejections: collections.deque[str] = collections.deque(maxlen=8)   # the latest, for bridge/status
         self.next_status = 0.0
         self.actions = [Action(self, name, typename, start) for name, typename, start in
                         ((follow_path, FOLLOW_PATH, self.start_follow), (navigate, NAVIGATE_TO_POSE, self.start_navigate))
@@ -316,7 +316,7 @@ class Nav2Actions:
         return g
 
     def reject(self, action: Action, uuid: bytes | None, why: str) -> None:
-        self.last_rejection = f"{action.name}: {why}"
+        self.rejections.append(f"{action.name}: {why}")
         self.bridge.warn(f"{action.name} goal {uuid.hex()[:8] if uuid else '?'} rejected: {why}")
 
     def end(self, g: Goal | None, status: int, why: str) -> None:
@@ -369,7 +369,7 @@ class Nav2Actions:
     def status(self) -> dict:
         g = self.current
         return {"actions": [a.name for a in self.actions], "action_goal": g.action.name if g else None,
-                "last_rejection": self.last_rejection}
+                "rejections": list(self.rejections)}
 
     def close(self) -> None:
         with self.lock:
