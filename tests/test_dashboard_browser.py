@@ -2,25 +2,21 @@
 `rlnav up` runs: the robot moves in the live view, the reward curve grows, a screenshot is saved (to
 docs/dashboard.png as well when RLNAV_SAVE_SCREENSHOT=1).
 
-Where `rlnav up` cannot drive or train yet (no planner or trainer service installed), or with
-RLNAV_DASHBOARD_TEST_FEED=1, the test drives robot0 itself over Zenoh (a pure-pursuit follower with
-lidar avoidance) and publishes real PyBullet training episodes on the trainer's keys."""
+Only `rlnav up` drives and trains: the robot must be moved by its planner and the curve fed by its
+trainer within generous windows, so a planner that does not drive or a trainer that publishes no
+episodes fails the test."""
 
 from __future__ import annotations
 
 import os
 import shutil
 import time
-from pathlib import Path
-
-import pytest
-
-import contextlib
 
 import httpx
+import pytest
 
-from conftest import REPO, free_port, wait_port
-from dashboard_support import Follower, TrainingFeed, browser_path
+from conftest import REPO, free_port, wait_for, wait_port
+from dashboard_support import browser_path
 
 pytestmark = pytest.mark.browser
 
@@ -38,26 +34,15 @@ def _playwright():
     return sync_playwright
 
 
-def _probe_up(base: str, forced: bool, window_s: float = 15.0) -> tuple[bool, bool]:
-    """(drive it ourselves, feed episodes ourselves): what `rlnav up` does not do by itself in the window."""
-    if forced:
-        return True, True
-    start, moved, episodes = None, False, False
-    end = time.time() + window_s
-    while time.time() < end and not (moved and episodes):
-        try:
-            robots = {r["name"]: r for r in httpx.get(f"{base}/api/robots", timeout=5).json()}
-            runs = httpx.get(f"{base}/api/runs", timeout=5).json()
-        except httpx.HTTPError:
-            time.sleep(0.5)
-            continue
-        pose = (robots.get("robot0") or {}).get("pose")
-        if pose is not None:
-            start = start or pose
-            moved = moved or abs(pose[0] - start[0]) + abs(pose[1] - start[1]) > 0.3
-        episodes = episodes or any(r["source"] == "trainer" and r["stored_episodes"] > 0 for r in runs)
-        time.sleep(0.5)
-    return not moved, not episodes
+def wait_until(page, js: str, timeout_s: float, what: str) -> None:
+    """``js`` true in the page within ``timeout_s``, else the test fails saying ``what`` was not seen."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+    t0 = time.monotonic()
+    try:
+        page.wait_for_function(js, timeout=timeout_s * 1000)
+    except PlaywrightTimeout:
+        pytest.fail(f"not seen within {timeout_s:.0f} s: {what}")
+    print(f"{what}: after {time.monotonic() - t0:.1f} s")
 
 
 def test_page_shows_the_robot_moving_and_the_reward_curve_growing(procs, tmp_path):
@@ -67,14 +52,19 @@ def test_page_shows_the_robot_moving_and_the_reward_curve_growing(procs, tmp_pat
                 "--scenarios", "scn1b", "--workers", "1")
     wait_port(port, timeout=60)
     base = f"http://127.0.0.1:{port}"
-    forced = os.environ.get("RLNAV_DASHBOARD_TEST_FEED") == "1"
-    drive, feed_on = _probe_up(base, forced)
-    print(f"rlnav up drives robot0: {not drive}; its trainer publishes episodes: {not feed_on}")
-    with contextlib.ExitStack() as stack:
-        if drive:
-            stack.enter_context(Follower(router))
-        feed = stack.enter_context(TrainingFeed(router, episodes=60, period_s=0.25)) if feed_on else None
-        pw = stack.enter_context(sync_playwright())
+
+    def trainer_episodes() -> int:
+        try:
+            runs = httpx.get(f"{base}/api/runs", timeout=5).json()
+        except httpx.HTTPError:
+            return 0
+        return sum(r["stored_episodes"] for r in runs if r["source"] == "trainer")
+    # the page picks the trainer's run if it is there when it loads (else the robot's live run, for good)
+    t0 = time.monotonic()
+    if not wait_for(lambda: trainer_episodes() > 0, 180, step=1.0):
+        pytest.fail("not seen within 180 s: an episode of rlnav up's trainer in the dashboard")
+    print(f"rlnav up's trainer published its first episode: after {time.monotonic() - t0:.1f} s")
+    with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=browser_path(), headless=True, args=LAUNCH_FLAGS)
         try:
             page = browser.new_page(viewport={"width": 1500, "height": 1100})
@@ -82,21 +72,19 @@ def test_page_shows_the_robot_moving_and_the_reward_curve_growing(procs, tmp_pat
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(base + "/")
             # live view: the robot's pose as the page has it, twice, some seconds apart
-            page.wait_for_function("(window.rlnav.robots.find(r => r.name === 'robot0') || {}).pose", timeout=60000)
-            x0 = page.evaluate("window.rlnav.robots.find(r => r.name === 'robot0').pose[0]")
+            wait_until(page, "(window.rlnav.robots.find(r => r.name === 'robot0') || {}).pose", 60,
+                       "the page shows robot0's pose")
+            x0, y0 = page.evaluate("window.rlnav.robots.find(r => r.name === 'robot0').pose.slice(0, 2)")
             episodes0 = int(page.locator("[data-testid=kpi-episodes]").inner_text() or 0)
-            if drive:  # our follower: past the box at x = 0, it has driven around it (the trail shows the detour)
-                page.wait_for_function("window.rlnav.robots.find(r => r.name === 'robot0').pose[0] > 1.0",
-                                       timeout=60000)
-            else:      # the planner of `rlnav up`: it has moved
-                page.wait_for_function(f"""(() => {{ const p = window.rlnav.robots.find(r => r.name === 'robot0').pose;
-                    return Math.hypot(p[0] - ({x0}), p[1]) > 0.3; }})()""", timeout=90000)
+            # the planner of `rlnav up` has moved it (generous: it drives on the trainer's first weights)
+            wait_until(page, f"""(() => {{ const p = window.rlnav.robots.find(r => r.name === 'robot0').pose;
+                return Math.hypot(p[0] - ({x0}), p[1] - ({y0})) > 0.3; }})()""", 120,
+                       "rlnav up's planner moved robot0 0.3 m")
             hud = page.locator("[data-testid=hud-pose]").inner_text()
             assert hud != "–"
-            # reward curve: more episodes on it than at first, and the moving average drawn
-            grow = 8 if feed_on else 3   # the real trainer's first episodes take longer than the feed's
-            page.wait_for_function(f"window.rlnav.curve && window.rlnav.curve.episode.length >= {episodes0} + {grow}",
-                                   timeout=120000)
+            # reward curve: the trainer's episodes, more of them than at first, and the moving average drawn
+            wait_until(page, f"window.rlnav.curve && window.rlnav.curve.episode.length >= {episodes0} + 3", 120,
+                       "rlnav up's trainer put 3 more episodes on the reward curve")
             n_curve = page.evaluate("window.rlnav.curve.episode.length")
             assert page.evaluate("window.rlnav.curve.moving_average.filter(v => v !== null).length") == n_curve
             trail = page.evaluate("window.rlnav.robots.find(r => r.name === 'robot0').trail.length")
@@ -121,7 +109,7 @@ def test_page_shows_the_robot_moving_and_the_reward_curve_growing(procs, tmp_pat
             if os.environ.get("RLNAV_SAVE_SCREENSHOT") == "1":
                 shutil.copy(shot, REPO / "docs" / "dashboard.png")
             assert not errors, errors
-            print(f"robot x {x0:.2f} -> moved; curve {episodes0} -> {n_curve} episodes; feed sent {feed.sent if feed else 'none (trainer)'}; "
+            print(f"robot ({x0:.2f}, {y0:.2f}) -> moved; curve {episodes0} -> {n_curve} episodes; "
                   f"screenshot {shot}")
         finally:
             browser.close()
