@@ -198,7 +198,7 @@ def test_nav2_actions_goals_rejections_preemption_cancel(procs, router, layout_n
     plan and goal on the bus with feedback and status; a new goal aborts it (as Nav2's servers end a
     preempted goal); a cancel stops the robot (CANCELED); a NavigateToPose goal behind a wall of /map
     is accepted and ABORTED with the reason. No planner: the bridge alone answers all of it."""
-    procs.start("bridge", "ros2", "--connect", router, "--layout", layout_name, "--profile", "burger_sim")
+    bridge = procs.start("bridge", "ros2", "--connect", router, "--layout", layout_name, "--profile", "burger_sim")
     bus = Bus(connect=[router])
     try:
         layout = wire.Layout(layout_name, CODEC, zid="eeee", node="bt_navigator")
@@ -274,6 +274,13 @@ def test_nav2_actions_goals_rejections_preemption_cancel(procs, router, layout_n
         # a goal from RViz on /goal_pose (what bt_navigator also takes) preempts it
         ros.put("/goal_pose", wire.POSE, T[wire.POSE](header=header(time.time(), "odom"), pose=pose(0.5, 0.5)))
         assert wait_for(lambda: 21 in nav.results, 5) and "/goal_pose" in nav.results[21].result.error_msg
+        # junk on each service (not CDR, or no attachment where rmw_zenoh needs one): refused, no crash
+        for ep in follow.eps.values():
+            for payload in (b"\x00\x01\x00\x00\xff", b"junk"):
+                list(bus.session.get(layout.key(ep), payload=payload, timeout=1.0))
+        r = follow.call("send_goal", T[f"{FOLLOW_PATH}_SendGoal_Request"](goal_id=uuid_of(30), goal=follow_path_goal(
+            [(0.0, 0.5)])))
+        assert r.accepted and bridge.poll() is None
         stop.set()
     finally:
         bus.close()
