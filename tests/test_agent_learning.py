@@ -6,6 +6,7 @@ trainings of one seed give the same weights."""
 import hashlib
 import json
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -289,3 +290,28 @@ def test_two_trainings_of_one_seed_give_the_same_weights(tmp_path):
     other = cfg.replace(seed=6)
     train_in_process(other, "c", str(tmp_path / "c"), None, progress=False, say=lambda *a: None)
     assert weights_digest(tmp_path / "c" / "best.rlnav") != digests[0]     # the seed does matter
+
+
+@pytest.mark.slow
+def test_the_default_agent_learns_train_stage2(tmp_path):
+    """The default configuration on train_stage2 alone, in 150 episodes (seed 1), the loop's greedy
+    evaluation (20 runs) every 25 episodes keeping the best: the kept model reaches 80% or more of 50
+    greedy runs through the planner, on seeds no evaluation chose it on. 150 is the smallest budget that
+    clears 80% with a margin: seed 1's evaluations were 0.8, 0.65, 0.95, 1.0, 1.0 at 100 to 200 episodes
+    (seed 0: 0.55 at 100, 0.9 at 200; seed 2: 0.75 at 150, so a seed does matter)."""
+    from services.trainer.evaluation import Evaluator
+    from services.trainer.train import train_in_process
+    cfg = preset("default").replace(seed=1, episodes=150, eval_every=25, eval_quick=20, eval_episodes=20,
+                                    **{"curriculum.stages": ("train_stage2",)})
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    summary = train_in_process(cfg, "learns", str(tmp_path / "run"), None, progress=False, say=lambda *a: None)
+    held_out = Evaluator(cfg.replace(eval_seed=2_000_000))    # seeds past training's and the loop's evaluations
+    try:
+        ev = held_out.evaluate(ModelFile.load(summary["out"]), "train_stage2", 50)
+    finally:
+        held_out.close()
+    print(f"\nLEARNS: {summary['episodes']} episodes in {time.perf_counter() - t0:.0f} s "
+          f"({time.process_time() - cpu0:.0f} s CPU); loop's evaluations "
+          f"{[(e['episode'], e['success']) for e in summary['evals']]}; kept model {ev['success']:.0%} of 50 "
+          f"held-out runs {ev['outcomes']}")
+    assert ev["success"] >= 0.8, (ev, summary["evals"])
