@@ -88,6 +88,41 @@ def test_action_bytes_match_zenoh_bridge_ros2dds():
     assert c.serialize(res, f"{FIBONACCI}_GetResult_Response") == result
 
 
+@pytest.mark.parametrize("distro", ["humble", "jazzy"])
+def test_each_distros_action_types_round_trip(distro):
+    """Humble's results hold nothing (std_msgs/Empty), Jazzy's an error code and message; both
+    distros' goals, results and feedback go through their CDR and back."""
+    c = wire.Codec(distro)
+    Ty = c.types
+    fields = [f for f, _ in c.store.fielddefs[f"{FOLLOW_PATH}_Result"][1]]
+    assert fields == (["result"] if distro == "humble" else ["result", "error_code", "error_msg"])
+    goal_fields = [f for f, _ in c.store.fielddefs[f"{FOLLOW_PATH}_Goal"][1]]
+    assert goal_fields[:3] == ["path", "controller_id", "goal_checker_id"]
+    assert ("progress_checker_id" in goal_fields) == (distro == "jazzy")
+    for name in (FOLLOW_PATH, NAVIGATE_TO_POSE):
+        for part in ("SendGoal_Request", "SendGoal_Response", "GetResult_Request", "GetResult_Response",
+                     "FeedbackMessage"):
+            t = f"{name}_{part}"
+            blank = c.deserialize(c.serialize(_zero(c, t), t), t)
+            assert c.serialize(blank, t) == c.serialize(_zero(c, t), t)
+    assert (c.type_hash(f"{FOLLOW_PATH}_SendGoal") == "TypeHashNotSupported") == (distro == "humble")
+
+
+def _zero(c: wire.Codec, typename: str):
+    """A message of ``typename`` with every field at its zero."""
+    kw = {}
+    for f, (kind, rest) in c.store.fielddefs[typename][1]:
+        if kind == 2:                                   # a nested message
+            kw[f] = _zero(c, rest)
+        elif kind == 1:
+            kw[f] = "" if rest[0] == "string" else (False if rest[0] == "bool" else 0)
+        elif kind == 3:                                 # an array: UUID's uint8[16]
+            kw[f] = np.zeros(rest[1], dtype=np.uint8)
+        else:                                           # a sequence
+            kw[f] = [] if rest[0][0] == 2 else np.zeros(0, dtype=np.float32 if "float" in rest[0][1][0] else np.int32)
+    return c.types[typename](**kw)
+
+
 def test_reply_attachment_echoes_the_request():
     """rmw_zenoh's reply: the request's sequence number and client GID, the reply's own timestamp."""
     layout = wire.Layout("rmw_zenoh", CODEC)
@@ -208,6 +243,15 @@ def test_nav2_actions_goals_rejections_preemption_cancel(procs, router, layout_n
         nav = Nav2Client(bus.session, layout, "/navigate_to_pose", NAVIGATE_TO_POSE)
         cmds = collect(bus, layout.subscribe_key(layout.endpoint("/cmd_vel", wire.TWIST, "MS")))
         assert wait_for(follow.ready, 20, step=0.2) and nav.ready()
+        if layout_name == "rmw_zenoh":   # as a Jazzy bt_navigator's (captured by others): SS, mangled name
+            tokens = [str(r.ok.key_expr) for r in bus.session.liveliness().get("@ros2_lv/0/**", timeout=3)]
+            for svc, typ in (("send_goal", "nav2_msgs::action::dds_::NavigateToPose_SendGoal_"),
+                             ("get_result", "nav2_msgs::action::dds_::NavigateToPose_GetResult_"),
+                             ("cancel_goal", "action_msgs::srv::dds_::CancelGoal_")):
+                assert any(f"/SS/%/%/rlnav_bridge/%navigate_to_pose%_action%{svc}/{typ}/RIHS01_" in t
+                           for t in tokens), tokens
+            assert any("/MP/%/%/rlnav_bridge/%follow_path%_action%feedback/nav2_msgs::action::dds_::"
+                       "FollowPath_FeedbackMessage_/" in t for t in tokens)
         stop = threading.Event()
 
         def robot():        # at rest at the origin, as a robot's odometry says at 20 Hz

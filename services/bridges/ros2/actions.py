@@ -350,6 +350,7 @@ class Nav2Actions:
                     state, reason, odom = t.state, t.reason, b.core.odom
                     if t.since != g.since:
                         state = "replaced"
+                        b.core.plan = None      # the goal's path is not the new goal's (the planner plans)
                     elif state == "failed":
                         b.cancel_goal()        # the planner must not drive on for a goal that has ended
                 if state == "replaced":
