@@ -126,6 +126,14 @@ def snapshot(up_pid: int) -> dict[str, dict]:
     return {name: {"pid": pid, "rss_mib": rss_mib(pid)} for name, pid in procs.items()}
 
 
+def _growth_after(series: list, t: float) -> float | None:
+    """RSS growth from the first sample at or after ``t`` seconds to the last: what a leak shows once
+    the imports, the pools and the replay buffer's first pages are in."""
+    pts = [(s, v) for s, v in series if v is not None]
+    later = [v for s, v in pts if s >= t]
+    return round(pts[-1][1] - later[0], 1) if later and pts[-1][0] > t else None
+
+
 def add_soak_arguments(p) -> None:
     p.add_argument("--minutes", type=float, default=10.0, help="how long to run")
     p.add_argument("--workers", type=int, default=4, help="lockstep sim workers feeding the trainer")
@@ -183,6 +191,7 @@ def run_soak(args) -> int:
                 "rss_mib": {n: {"start": start.get(n, {}).get("rss_mib"), "end": final.get(n, {}).get("rss_mib")}
                             for n in sorted(set(start) | set(final))},
                 "rss_series_mib": series,
+                "growth_after_2min_mib": {n: _growth_after(pts, 120.0) for n, pts in series.items()},
                 "trainer_episodes": eps, "trainer_episodes_per_min": round(60.0 * eps / elapsed, 2),
                 "eval_episodes": watch.eval_episodes - ev0,
                 "robot_outcomes": outs, "robot_outcomes_per_min": round(60.0 * outs / elapsed, 2),
@@ -210,11 +219,13 @@ def print_report(r: dict) -> None:
     if "seconds" not in r:
         print("  (no figures: rlnav up did not come up)")
         return
-    print(f"  {'process':<12} {'RSS start MiB':>14} {'RSS end MiB':>12} {'growth':>8}")
+    print(f"  {'process':<12} {'RSS start MiB':>14} {'RSS end MiB':>12} {'growth':>8} {'after 2 min':>12}")
+    late = r.get("growth_after_2min_mib", {})
     for name, v in r["rss_mib"].items():
         s, e = v["start"], v["end"]
         g = f"{e - s:+.1f}" if s is not None and e is not None else "-"
-        print(f"  {name:<12} {s if s is None else round(s, 1)!s:>14} {e if e is None else round(e, 1)!s:>12} {g:>8}")
+        a = f"{late[name]:+.1f}" if late.get(name) is not None else "-"
+        print(f"  {name:<12} {s if s is None else round(s, 1)!s:>14} {e if e is None else round(e, 1)!s:>12} {g:>8} {a:>12}")
     for name, pts in r.get("rss_series_mib", {}).items():
         vals = [v for _, v in pts if v is not None]
         if vals and max(vals) - min(vals) > 5.0:   # the curve of whatever grew: a plateau or a leak

@@ -1,0 +1,29 @@
+"""A short soak of the default ``rlnav up`` (trainer, workers, robot0's sim and planner): every process
+alive and restarted never, nothing dropped, and no process's memory growing once its first two minutes
+are over (the 30-minute figures: docs/reliability.md)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import REPO
+
+
+@pytest.mark.slow
+def test_four_minute_soak_keeps_every_process_flat_after_two_minutes(tmp_path):
+    out = tmp_path / "soak.json"
+    p = subprocess.run([sys.executable, "-m", "rlnav.cli", "bench", "soak", "--minutes", "4", "--warmup", "20",
+                        "--sample", "20", "--workers", "2", "--json", str(out)],
+                       cwd=REPO, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    r = json.loads(out.read_text())
+    assert r["up_alive"] and not r["restarts"], r
+    assert r["trainer_episodes"] > 0 and r["robot_outcomes"] >= 0
+    assert not any(r["dropped"].values()), r["dropped"]
+    late = {n: g for n, g in r["growth_after_2min_mib"].items() if g is not None}
+    assert {"trainer", "planner", "sim", "router", "dashboard"} <= set(late), late
+    assert all(g <= 10.0 for g in late.values()), late
