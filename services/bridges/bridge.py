@@ -6,7 +6,6 @@ import time
 from typing import Callable
 
 from rlnav import messages as msg
-from services.bridges import core
 from rlnav.log import log
 
 
@@ -36,10 +35,10 @@ class Bridge:
                 try:
                     fn(m)
                     self.core.count(topic)
-                except (core.MappingError, AttributeError, TypeError, ValueError) as e:
+                except Exception as e:  # not MappingError alone: an absurd scan's IndexError ended the thread
                     n = self.core.drop(topic)
                     if n & (n - 1) == 0:  # 1st, 2nd, 4th... so a flood cannot flood the log
-                        self.warn(f"dropped {topic} message #{n}: {e}")
+                        self.warn(f"dropped {topic} message #{n}: {type(e).__name__}: {e}")
         return handle
 
     def on_scan(self, m) -> None:
