@@ -23,13 +23,14 @@ from services.bridges.core import BridgeCore, MappingError, norm_frame
 
 OCCUPIED = 65          # an OccupancyGrid cell above this is a wall (map_server's occupied_thresh 0.65)
 MAX_MAP_CELLS = 4000 * 4000
+MIN_MAP_RESOLUTION = 1e-3   # m; a finer cell is corrupt: the inflation's rings (radius / resolution) never end
 
 
 def occupancy_map(msg) -> tuple[str, OccupancyMap]:
     """nav_msgs/OccupancyGrid (ROS 1 or ROS 2) -> its frame and an :class:`OccupancyMap`."""
     info = msg.info
     w, h, res = int(info.width), int(info.height), float(info.resolution)
-    if not (w > 0 and h > 0 and w * h <= MAX_MAP_CELLS and math.isfinite(res) and res > 0):
+    if not (w > 0 and h > 0 and w * h <= MAX_MAP_CELLS and math.isfinite(res) and res >= MIN_MAP_RESOLUTION):
         raise MappingError(f"map of {w} x {h} cells at {res} m is not a valid map")
     d = msg.data
     data = np.frombuffer(d, dtype=np.int8) if isinstance(d, (bytes, bytearray)) else np.asarray(d, dtype=np.int8)
