@@ -11,7 +11,7 @@ from rlnav import global_planner
 from rlnav.control.core import PlannerCore
 from rlnav.control.costmap import NO_PLAN_AFTER_S, Costmap, plan_on_costmap
 from rlnav.control.goals import GoalHandler, RunStart
-from rlnav.messages import Scan
+from rlnav.messages import Episode, Scan
 from rlnav.profile import PROFILES
 from rlnav.scenario import parse_scenario
 from rlnav.sim.world import World
@@ -125,6 +125,29 @@ def test_a_background_search_hands_over_the_same_plan_on_a_later_step():
     job.result(timeout=30)
     g.maybe_replan(3.1, (w.x, w.y, w.yaw), w.scan())
     assert np.array_equal(g.core.plan, through)                # not the dropped search's plan
+
+
+def test_a_replan_stays_inside_the_maps_bounds():
+    """A wall across the world from one side to the other, open at the map's edge: round its end runs
+    outside the map, so with the run's bounds there is no plan (without them, a path off the map)."""
+    wall = [{"size": [0.2, 6.0, 1.0], "position": [1.5, 0.0]}]       # y from -3 to 3: the world's height
+    w, g = handler(wall, [3.5, 0.0])
+    g.costmap.update((w.x, w.y, w.yaw), w.scan())
+    off = plan_on_costmap(g.costmap, (w.x, w.y), w.goals)
+    assert np.abs(off[:, 1]).max() > 3.0                            # round the wall's end, off the map
+    with pytest.raises(global_planner.NoPathError):
+        plan_on_costmap(g.costmap, (w.x, w.y), w.goals, bounds=((-3.0, -3.0), (6.0, 3.0)))
+    # the sim's run start carries the bounds, and the goal handler's replans keep to them
+    start = RunStart.of(Episode("start", "robot0", 1, 0, "replan", 0.0, extra={
+        "plan": w.plan.tolist(), "goals": [[3.5, 0.0]], "bounds": [[-3.0, -3.0], [6.0, 3.0]]}))
+    g.start_run(start, lockstep=False)
+    assert g.replanner.bounds == ((-3.0, -3.0), (6.0, 3.0))
+    g.maybe_replan(0.0, (w.x, w.y, w.yaw), w.scan())
+    assert np.array_equal(g.core.plan, start.plan) and g.replanner.failing_since == 0.0   # no path inside
+    for bad in ([[0.0, 0.0]], [[1.0, 0.0], [0.0, 1.0]], [[0.0, 0.0], [1.0, float("nan")]], "map"):
+        with pytest.raises(ValueError, match="bounds"):
+            RunStart.of(Episode("start", "robot0", 1, 0, "replan", 0.0, extra={
+                "plan": w.plan.tolist(), "goals": [[3.5, 0.0]], "bounds": bad}))
 
 
 def test_replanning_off_keeps_the_plan():

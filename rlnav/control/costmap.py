@@ -104,9 +104,11 @@ class Costmap:
         return bool(self.lethal(self._blocking_disk)[i, j].any()) if len(i) else False
 
 
-def plan_on_costmap(costmap: Costmap, start, goals) -> np.ndarray:
+def plan_on_costmap(costmap: Costmap, start, goals, bounds=None) -> np.ndarray:
     """A global plan from ``start`` through ``goals`` on the costmap's lethal cells (unknown space, outside
-    its window, is free, as Nav2's with ``track_unknown_space: false``); NoPathError if there is none."""
+    its window, is free, as Nav2's with ``track_unknown_space: false``) and, given the map's ``bounds``
+    ((x0, y0), (x1, y1)), inside them, as a global costmap the size of the map keeps it (else a path
+    round the clutter can leave the map); NoPathError if there is none."""
     pts = np.vstack([np.asarray(start[:2], float), np.asarray(goals, float).reshape(-1, 2)])
     res, o = costmap.res, costmap.origin
     lo = np.minimum(pts.min(axis=0), o) - 1.0
@@ -115,6 +117,12 @@ def plan_on_costmap(costmap: Costmap, start, goals) -> np.ndarray:
     grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], 0.0, resolution=res)
     i0, j0 = np.rint((o - lo) / res).astype(int)
     grid.occ[i0:i0 + costmap.n, j0:j0 + costmap.n] = costmap.lethal()
+    if bounds is not None:
+        (bx0, by0), (bx1, by1) = bounds
+        x = lo[0] + (np.arange(grid.nx) + 0.5) * res
+        y = lo[1] + (np.arange(grid.ny) + 0.5) * res
+        grid.occ[(x < bx0) | (x > bx1), :] = True
+        grid.occ[:, (y < by0) | (y > by1)] = True
     # The robot stands in the inflation of what it passes: it must be able to leave it.
     ci, cj = grid.cell(start[:2])
     r = int(math.ceil(costmap.inflation / res))
@@ -139,6 +147,7 @@ class Replanner:
         self.background = background
         self._pool = None
         self._job = None                          # background: the search under way
+        self.bounds = None                        # the map's extent, where the run gives one
         self.reset()
 
     def reset(self) -> None:
@@ -151,13 +160,13 @@ class Replanner:
     def _search(self, pose, goals):
         """A plan (or the NoPathError) for ``pose`` and ``goals`` now; None while it runs in the background."""
         if not self.background:
-            return _search_or_error(self.costmap, pose, goals)
+            return _search_or_error(self.costmap, pose, goals, self.bounds)
         if self._pool is None:
             import concurrent.futures
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="replan")
         snapshot = Costmap.__new__(Costmap)
         snapshot.__dict__.update(self.costmap.__dict__, marks=self.costmap.marks.copy())
-        self._job = (self._pool.submit(_search_or_error, snapshot, tuple(pose), list(goals)), list(goals))
+        self._job = (self._pool.submit(_search_or_error, snapshot, tuple(pose), list(goals), self.bounds), list(goals))
         return None
 
     def _outcome(self, now: float, goals, result) -> np.ndarray | None:
@@ -198,8 +207,8 @@ class Replanner:
         return None if result is None else self._outcome(now, goals, result)
 
 
-def _search_or_error(costmap: Costmap, pose, goals):
+def _search_or_error(costmap: Costmap, pose, goals, bounds):
     try:
-        return plan_on_costmap(costmap, pose, goals)
+        return plan_on_costmap(costmap, pose, goals, bounds)
     except global_planner.NoPathError as e:
         return e

@@ -57,12 +57,19 @@ class RunStart:
     stamp: float                  # the stamp of the run's first state
     plan: np.ndarray              # (N, 2)
     goals: list[tuple[float, float]]
+    bounds: tuple | None = None   # the map's extent ((x0, y0), (x1, y1)), where the sender has one
 
     @classmethod
     def of(cls, e: Episode) -> "RunStart":
-        """From a ``start`` episode event; ValueError when its plan or goals are missing or malformed."""
+        """From a ``start`` episode event; ValueError when its plan, goals or bounds are malformed."""
+        bounds = e.extra.get("bounds")
+        if bounds is not None:
+            b = _points(bounds, "bounds", 2)
+            if len(b) != 2 or not (b[0][0] < b[1][0] and b[0][1] < b[1][1]):
+                raise ValueError(f"a run start's bounds {bounds!r} are not [[x0, y0], [x1, y1]] with x0 < x1, y0 < y1")
+            bounds = (b[0], b[1])
         return cls(e.run, e.stamp, np.asarray(_points(e.extra.get("plan"), "plan", MAX_PATH_POSES), dtype=float),
-                   _points(e.extra.get("goals"), "goals", 1000))
+                   _points(e.extra.get("goals"), "goals", 1000), bounds)
 
 
 class GoalHandler:
@@ -102,6 +109,7 @@ class GoalHandler:
     def _enter(self, start: RunStart) -> None:
         self.run = start
         self._follow(start.plan, start.goals)
+        self.replanner.bounds = start.bounds
 
     def _follow(self, plan: np.ndarray, goals) -> None:
         self.followed, self.goal = plan, None

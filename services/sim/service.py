@@ -110,7 +110,7 @@ class SimNode:
         self.recorder = RunRecorder(self.world)
         # everything a planner needs to answer the run's states: they say which run they belong to
         self.episode("start", goals=[list(g) for g in self.world.goals], start=list(self.world.setup.start),
-                     plan=self.world.plan.tolist())
+                     plan=self.world.plan.tolist(), bounds=[list(b) for b in self.world.scenario.bounds])
         self.publish_plan_goal()
         self.publish_state()
         return True
