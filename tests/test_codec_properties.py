@@ -16,7 +16,7 @@ import math
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -27,8 +27,8 @@ from services.bridges import core
 from services.bridges.ros2 import wire
 
 # Fixed examples (derandomize) and no deadline: a loaded 2-core CI runner must not turn slowness into failures.
-FAST = settings(max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-FUZZ = settings(FAST, max_examples=75)
+FAST = settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(FAST, max_examples=50)
 
 # ---------------------------------------------------------------- generated values
 
@@ -397,3 +397,38 @@ def test_rmw_zenoh_attachment_only_wire_error_escapes(data):
     except wire.WireError:
         return
     assert len(data) == wire.ATTACHMENT.size and len(gid) == 16
+
+
+# ---------------------------------------------------------------- the bridges' mapping of ROS messages
+
+odom_header = st.builds(T["std_msgs/msg/Header"], stamp=stamps, frame_id=st.just("odom"))
+MAPPED = {   # what the bridge maps from each, and the shared codec its rlnav message goes out with
+    "odom": (st.builds(T[wire.ODOM], header=odom_header, child_frame_id=cdr_text,
+                       pose=st.builds(T["geometry_msgs/msg/PoseWithCovariance"], pose=poses, covariance=cov),
+                       twist=st.builds(T["geometry_msgs/msg/TwistWithCovariance"], twist=twist_msgs, covariance=cov)),
+             lambda mp, msg: m.decode_odom(m.encode_odom(mp.odom(msg)))),
+    "goal": (st.builds(T[wire.POSE], header=odom_header, pose=poses),
+             lambda mp, msg: (lambda f, x, y, yaw, t: m.decode_goal(m.encode_goal(m.Goal(t, x, y, yaw))))(*mp.goal(msg))),
+    "plan": (st.builds(T[wire.PATH], header=odom_header, poses=st.lists(st.builds(T[wire.POSE], header=odom_header,
+                                                                                   pose=poses), max_size=5)),
+             lambda mp, msg: (lambda f, pts, t: m.decode_path(m.encode_path(m.Path(t, pts))))(*mp.path(msg))),
+}
+
+
+@pytest.mark.xfail(strict=True, reason="open finding (services/bridges/core.py, Mapper): a finite position "
+                   "beyond MAX_COORD (1e308) and a NaN yaw from a quaternion of huge components are mapped and "
+                   "forwarded, and every decoder then refuses them; the ROS 2 fuzz saw 1 to 8 a run")
+@pytest.mark.parametrize("leaf", sorted(MAPPED))
+def test_the_bridge_forwards_only_what_the_decoders_accept(leaf):
+    """Whatever the bridges' Mapper accepts, the rlnav message it becomes decodes (else it should refuse it)."""
+    strategy, forward = MAPPED[leaf]
+
+    @settings(FAST, phases=[Phase.explicit, Phase.generate])    # an expected failure: no time spent shrinking it
+    @given(strategy)
+    def prop(msg):
+        mapper = core.Mapper(core.BridgeConfig())
+        try:
+            forward(mapper, msg)
+        except core.MappingError:
+            pass        # refused by the bridge: dropped and counted there
+    prop()

@@ -7,15 +7,21 @@ scripted driver is measured before and during the fuzz in the same run.
 from __future__ import annotations
 
 import collections
+import copy
+import dataclasses
 import json
+import math
 import os
+import random
 import subprocess
 import sys
+import threading
 import time
 
+import numpy as np
 import pytest
 
-from conftest import REPO, free_port, wait_port
+from conftest import REPO, free_port, wait_for, wait_port
 from rlnav import fuzz
 from rlnav import messages as m
 from rlnav.bus import Bus
@@ -308,3 +314,212 @@ def test_trainer_survives_fuzz_of_its_transitions_and_keeps_learning(router, pro
               f"during {during:.0f} (ratio {during / max(before, 1e-9):.2f}); trainer dropped {st.get('dropped')}")
         assert st.get("dropped", 0) > 0
         assert during >= 0.3 * before
+
+
+# ---------------------------------------------------------------- the ROS 2 bridge
+
+ROS2_INPUTS = (("/scan", "scan"), ("/odom", "odom"), ("/plan", "plan"), ("/goal_pose", "goal"), ("/tf", "tf"),
+               ("/tf_static", "tf_static"), ("/map", "map"))   # (ROS topic, its name in bridge/status)
+RLNAV_OUT = {"scan": m.decode_scan, "odom": m.decode_odom, "plan": m.decode_path, "goal": m.decode_goal}
+BAD_FLOATS = (math.nan, math.inf, -math.inf, 1e308, -1e308, 0.0, 1e-30, 1e30)
+
+
+def ros2_valid(t: float) -> dict:
+    """A valid message of each of the bridge's inputs (their type, their value), as a robot sends them."""
+    from test_bridge_ros2 import T, header, odom_msg, path_msg, pose, scan_msg, tf_msg
+    from services.bridges.ros2 import wire
+    ranges = np.full(360, np.inf, np.float32)
+    ranges[180] = 1.25
+    return {"/scan": (wire.SCAN, scan_msg(t, ranges)), "/odom": (wire.ODOM, odom_msg(t, 1.0, 2.0, 0.3, 0.2, 0.1)),
+            "/plan": (wire.PATH, path_msg(t, [(1.0, 2.0), (2.0, 2.0), (3.0, 2.0)], frame="odom")),
+            "/goal_pose": (wire.POSE, T[wire.POSE](header=header(t, "odom"), pose=pose(3.0, 2.0))),
+            "/tf": (wire.TF, tf_msg(t, 0.5, 0.0, 0.1)), "/tf_static": (wire.TF, tf_msg(t, 0.0, 0.0, 0.0)),
+            "/map": (wire.MAP, T[wire.MAP](header=header(t, "odom"), info=T["nav_msgs/msg/MapMetaData"](
+                map_load_time=header(t, "").stamp, resolution=0.25, width=40, height=40, origin=pose(-5.0, -5.0)),
+                data=np.zeros(1600, np.int8)))}
+
+
+def _ros_leaves(msg, out):
+    """(object, field) of every field of a rosbags message, one element deep into sequences."""
+    for f in dataclasses.fields(msg):
+        v = getattr(msg, f.name)
+        if dataclasses.is_dataclass(v):
+            _ros_leaves(v, out)
+        elif isinstance(v, list) and v and dataclasses.is_dataclass(v[0]):
+            _ros_leaves(v[0], out)
+        else:
+            out.append((msg, f.name))
+    return out
+
+
+def once_fatal(valid: dict) -> list:
+    """Absurd messages that each once stopped the bridge, last in the flood (their queues keep the latest):
+    a scan of 1e-30 rad beams (an IndexError in the scan's transform ended the scan thread) and a map
+    of 1e-30 m cells (its inflation ran forever, holding the lock that cmd_vel and the watchdog need)."""
+    scan, grid = copy.deepcopy(valid["/scan"][1]), copy.deepcopy(valid["/map"][1])
+    scan.angle_increment = 1e-30
+    grid.info.resolution = 1e-30
+    return [("/scan", scan), ("/map", grid)]
+
+
+class CdrFuzzer:
+    """Malformed CDR for one ROS 2 input (the fuzzer's msgpack kinds cannot build CDR): bytes that are not
+    CDR, a valid message truncated or with bytes overwritten, or well-formed CDR with absurd contents
+    (NaN, inf, 1e308, zero increments and quaternions, empty or oversized arrays, unknown frames)."""
+    KINDS = ("random_bytes", "msgpack", "truncated", "header_junk", "flipped", "bad_values")
+
+    def __init__(self, seed: int, typename: str, valid):
+        from test_bridge_ros2 import CODEC
+        self.rng, self.typename, self.valid, self.codec = random.Random(seed), typename, valid, CODEC
+        self.data = CODEC.serialize(valid, typename)
+        self.msgpack = fuzz.Fuzzer(seed)
+
+    def payload(self) -> tuple[str, bytes]:
+        kind, r, d = self.rng.choice(self.KINDS), self.rng, self.data
+        if kind == "random_bytes":
+            return kind, r.randbytes(r.choice((0, 3, 4, 64, 1000)))
+        if kind == "msgpack":
+            return kind, self.msgpack.payload()[1]
+        if kind == "truncated":
+            return kind, d[:r.randrange(len(d))]
+        if kind == "header_junk":
+            return kind, d[:4] + r.randbytes(r.choice((1, 16, 200)))
+        if kind == "flipped":
+            b = bytearray(d)
+            for _ in range(r.randint(1, 4)):   # a sequence's length among them claims far more than is there
+                b[r.randrange(4, len(b))] = r.randrange(256)
+            return kind, bytes(b)
+        msg = copy.deepcopy(self.valid)
+        leaves = _ros_leaves(msg, [])
+        numeric = [(o, f) for o, f in leaves if isinstance(getattr(o, f), float)]
+        bad = r.choice(BAD_FLOATS)
+        for o, f in (numeric if r.random() < 0.3 else [r.choice(leaves)]):
+            v = getattr(o, f)
+            if isinstance(v, float):
+                setattr(o, f, bad)
+            elif isinstance(v, str):
+                setattr(o, f, r.choice(("", "nowhere", "/" * 300)))
+            elif isinstance(v, np.ndarray):
+                with np.errstate(all="ignore"):     # 1e308 as float32 is inf, NaN as int8 anything
+                    setattr(o, f, r.choice((v[:0], np.full(v.size or 1, bad, v.dtype), np.zeros(9000, v.dtype))))
+            elif isinstance(v, list):
+                setattr(o, f, r.choice(([], v * 7000)))
+        try:
+            return kind, self.codec.serialize(msg, self.typename)
+        except Exception:      # a value its CDR type cannot hold: send the valid one broken otherwise
+            return "truncated", d[:-1]
+
+    def refused(self, payload: bytes) -> bool:
+        """True if the CDR codec itself refuses it (the bridge must then count it, read or unread)."""
+        from services.bridges.ros2 import wire
+        try:
+            self.codec.deserialize(payload, self.typename)
+        except wire.WireError:
+            return True
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layout_name", ["zenoh-bridge-ros2dds", "rmw_zenoh"])
+def test_ros2_bridge_survives_fuzz_of_its_subscribers(procs, router, tmp_path, layout_name):
+    """Both sides at once: malformed CDR on each of the robot's seven topics (from this process) and the
+    fuzzer's payloads on the bridge's three rlnav keys (from its own), while the robot sends valid scans
+    and odometry at 10 Hz. The bridge must not die, must count every payload its codec refuses (read
+    and dropped, or discarded unread), and must map a valid message both ways after the flood. What it
+    forwards of the absurd contents is printed (tests/test_codec_properties.py holds the mapping's rule).
+    Default profile (turtlebot3_burger): the laser's offset moves every scan, so its transform is fuzzed."""
+    from test_bridge_ros2 import CODEC, RosSide, collect
+    from test_reliability_bridge import NEVER_DECODE, STATUS_TEMPLATE
+    from services.bridges.ros2 import wire
+    keys = RobotKeys("robot0")
+    bridge = procs.start("bridge", "ros2", "--connect", router, "--layout", layout_name,
+                         stdout=open(tmp_path / "bridge.log", "w"))
+    template = tmp_path / "status.msgpack"
+    template.write_bytes(STATUS_TEMPLATE)
+    with Bus(connect=[router]) as bus:
+        layout = wire.Layout(layout_name, CODEC, zid="ffff")
+        robot, attacker = RosSide(bus, layout), RosSide(bus, wire.Layout(layout_name, CODEC, zid="eeee"))
+        out = {leaf: collect(bus, f"rlnav/robot0/{leaf}") for leaf in RLNAV_OUT}
+        scan_at = []      # arrival of each forwarded scan: (monotonic time, its stamp)
+        bus.session.declare_subscriber(keys.scan, lambda smp: scan_at.append(
+            (time.monotonic(), m.decode_scan(smp.payload.to_bytes()).stamp)))
+        status = bus.inbox(keys.bridge_status, maxsize=8)
+        cmds = collect(bus, layout.subscribe_key(layout.endpoint("/cmd_vel", wire.TWIST, "MS")))
+        stop = threading.Event()
+
+        def robot_sends():      # the valid stream, at a robot's rate
+            while not stop.wait(0.1):
+                for topic, (typename, msg_) in ros2_valid(time.time()).items():
+                    if topic in ("/scan", "/odom") or int(time.time() * 10) % 10 == 0:
+                        robot.put(topic, typename, msg_)
+        sender = threading.Thread(target=robot_sends, daemon=True)
+        sender.start()
+        try:
+            assert wait_for(lambda: len(out["scan"]) > 5 and out["goal"], 30), (bridge.poll(), len(out["scan"]))
+            t0 = time.monotonic()
+            time.sleep(3.0)
+            t_fuzz = time.time()
+            valid = ros2_valid(t_fuzz)     # the flood's template: what it makes of it keeps this stamp
+
+            def robot_rate(t_from, t_to):  # the robot's own scans forwarded per s, not the flood's
+                return sum(1 for at, st in scan_at if t_from <= at < t_to and abs(st - t_fuzz) > 1e-6) / (t_to - t_from)
+            before = robot_rate(t0, time.monotonic())
+            fz = start_fuzzer(procs, router, [keys.cmd_vel, keys.goal_status, keys.planner_state], count=500,
+                              seed=7, template=str(template))
+            fuzzers = {topic: CdrFuzzer(i, *valid[topic]) for i, (topic, _) in enumerate(ROS2_INPUTS)}
+            flood = [(topic, *fuzzers[topic].payload()) for _ in range(300) for topic, _ in ROS2_INPUTS]
+            flood += [(topic, "bad_values", CODEC.serialize(msg_, valid[topic][0])) for topic, msg_ in once_fatal(valid)]
+            never = collections.Counter(topic for topic, _, p in flood if fuzzers[topic].refused(p))
+            kinds = collections.Counter(kind for _, kind, _ in flood)
+            t1 = time.monotonic()
+            for i, (topic, _, payload) in enumerate(flood):
+                attacker.put(topic, valid[topic][0], raw=payload)
+                if i % 50 == 49:
+                    time.sleep(0.02)    # about 2,000 a second: a flood, yet the valid stream still gets through
+            fz.wait(timeout=120)
+            during, flood_s = robot_rate(t1, time.monotonic()), time.monotonic() - t1
+            report = json.loads(fz.stdout.read().strip().splitlines()[-1])
+            time.sleep(1.5)
+            assert bridge.poll() is None, "the bridge died under fuzz:\n" + (tmp_path / "bridge.log").read_text()[-3000:]
+            t2, cmds0 = time.monotonic(), len(cmds)
+            # a valid message both ways after the flood
+            assert wait_for(lambda: bus.put(keys.cmd_vel, m.encode_twist(m.Twist(0.15, -0.3))) or len(cmds) > cmds0,
+                            5), "no cmd_vel reached the robot in 5 s after the flood"
+            time.sleep(2.0)
+            after = robot_rate(t2, time.monotonic())
+        finally:
+            stop.set()
+            sender.join(2)
+        tws = [CODEC.deserialize(c[0], wire.TWIST) for c in cmds[cmds0:]]   # then the watchdog's zeros
+        assert any((tw.linear.x, tw.angular.z) == pytest.approx((0.15, -0.3)) for tw in tws)
+        s = m.decode_scan(out["scan"][-1][0])
+        assert s.stamp > time.time() - 3, f"no scan forwarded for {time.time() - s.stamp:.1f} s after the flood"
+        assert np.isfinite(s.ranges).sum() >= 1      # the robot's return at 1.25 m
+        st = {}
+        assert wait_for(lambda: [st.update(m.unpack(p)) for _, p in status.drain()] and st, 5)
+        forwarded_bad = {leaf: sum(1 for p, *_ in got if not _decodes(RLNAV_OUT[leaf], p)) for leaf, got in out.items()}
+        sent = report["sent"]
+        never_bus = {k: sum(n for kind, n in sent[k].items() if kind in NEVER_DECODE) for k in sent}
+        print(f"\nFUZZ bridge (ROS 2, {layout_name}): {len(flood)} CDR payloads on {len(ROS2_INPUTS)} topics "
+              f"({dict(kinds)}, codec refuses {sum(never.values())}) and {sum(sum(c.values()) for c in sent.values())} "
+              f"on 3 rlnav keys in {flood_s:.1f} s; scans forwarded per s before {before:.1f}, during {during:.1f}, "
+              f"after {after:.1f}; dropped by topic {st['dropped']}; bus_dropped {st['bus_dropped']}; "
+              f"discarded unread {st['bus_overflow']}; forwarded that a decoder refuses {forwarded_bad}")
+        for topic, name in ROS2_INPUTS:
+            key = st["inputs"][name]
+            assert st["dropped"].get(name, 0) > 0, (name, st["dropped"])
+            # refused by the codec: read, dropped and counted, or discarded unread (its queue keeps the latest
+            # 2, tf's 16) and counted; the overflow also holds valid samples, so this is a lower bound
+            assert st["dropped"].get(name, 0) + st["bus_overflow"].get(key, 0) >= never[topic], (key, st)
+        for k in sent:
+            assert st["bus_dropped"].get(k, 0) > 0, (k, st["bus_dropped"])
+            assert st["bus_dropped"].get(k, 0) + st["bus_overflow"].get(k, 0) >= never_bus[k], (k, st)
+        assert during >= 0.5 * before and after >= 0.8 * before, (before, during, after)
+
+
+def _decodes(decode, payload: bytes) -> bool:
+    try:
+        decode(payload)
+        return True
+    except m.DecodeError:
+        return False
