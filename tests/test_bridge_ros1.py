@@ -187,6 +187,7 @@ def test_ros1_bridge_maps_both_ways(procs, router, roscore, ros_python):
         bus.close()
 
 
+@pytest.mark.slow     # a fault test
 def test_ros1_bridge_survives_router_and_master_restarts(procs, tmp_path, roscore, ros_python):
     """The bridge starts before the ROS master; then the Zenoh router and the master restart; the
     bridge carries scans again each time."""

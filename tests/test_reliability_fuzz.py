@@ -119,6 +119,7 @@ def latest(box, timeout=3.0):
     return got
 
 
+@pytest.mark.slow     # a fault test
 def test_sim_survives_fuzz_of_its_subscribers_and_keeps_its_rate(router, procs):
     keys = RobotKeys("robot0")
     with Bus(connect=[router]) as bus:
@@ -177,6 +178,7 @@ def health_rate(client, seconds: float) -> tuple[float, dict]:
     return n / seconds, body
 
 
+@pytest.mark.slow     # a fault test
 def test_dashboard_survives_fuzz_of_every_key_it_ingests(router, procs, tmp_path):
     httpx = pytest.importorskip("httpx")
     port = free_port()

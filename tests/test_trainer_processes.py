@@ -11,6 +11,8 @@ import signal
 import subprocess
 import time
 
+import pytest
+
 from rlnav.bus import Bus
 from rlnav.messages import unpack
 from rlnav.protocol import EPISODE_FIELDS, STATUS_FIELDS, TrainerKeys
@@ -46,6 +48,7 @@ def wait_status(box, cond, timeout):
                          f"{ {k: v for k, v in (st or {}).items() if k != 'config'} }")
 
 
+@pytest.mark.slow     # a fault test
 def test_two_workers_feed_the_trainer_which_notices_a_dead_one_and_resumes_after_kill_9(router, procs, tmp_path):
     run_dir = tmp_path / "run"
     trainer_args = ["trainer", "--connect", router, "--agent", "dqn", "--episodes", "100000", "--run-dir",
