@@ -16,7 +16,7 @@ import math
 import msgpack
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -415,15 +415,12 @@ MAPPED = {   # what the bridge maps from each, and the shared codec its rlnav me
 }
 
 
-@pytest.mark.xfail(strict=True, reason="open finding (services/bridges/core.py, Mapper): a finite position "
-                   "beyond MAX_COORD (1e308) and a NaN yaw from a quaternion of huge components are mapped and "
-                   "forwarded, and every decoder then refuses them; the ROS 2 fuzz saw 1 to 8 a run")
 @pytest.mark.parametrize("leaf", sorted(MAPPED))
 def test_the_bridge_forwards_only_what_the_decoders_accept(leaf):
     """Whatever the bridges' Mapper accepts, the rlnav message it becomes decodes (else it should refuse it)."""
     strategy, forward = MAPPED[leaf]
 
-    @settings(FAST, phases=[Phase.explicit, Phase.generate])    # an expected failure: no time spent shrinking it
+    @settings(FAST)
     @given(strategy)
     def prop(msg):
         mapper = core.Mapper(core.BridgeConfig())

@@ -22,7 +22,7 @@ import numpy as np
 
 from rlnav.control.plugin import scan_points_robot
 from rlnav.geometry import wrap_angle
-from rlnav.messages import MAX_BEAMS, MAX_PATH_POSES, Goal, Odom, Path, Scan, Twist, unpack
+from rlnav.messages import MAX_BEAMS, MAX_COORD, MAX_PATH_POSES, Goal, Odom, Path, Scan, Twist, unpack
 from rlnav.profile import RobotProfile, get_profile
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz and on change (Zenoh does not latch), as the sim does
@@ -82,12 +82,20 @@ def _finite(*vals) -> None:
         raise MappingError("non-finite pose or velocity")
 
 
+def _position(*vals) -> None:
+    """Finite and no farther than the decoders take (``MAX_COORD``): what they would refuse is refused here."""
+    _finite(*vals)
+    if any(abs(float(v)) > MAX_COORD for v in vals):
+        raise MappingError(f"position beyond {MAX_COORD:g} m")
+
+
 def quat_yaw(q) -> float:
     _finite(q.x, q.y, q.z, q.w)
-    n = q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w
-    if n < 1e-12:
+    big = max(abs(q.x), abs(q.y), abs(q.z), abs(q.w))
+    if big < 1e-6:
         raise MappingError("zero quaternion")
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    x, y, z, w = q.x / big, q.y / big, q.z / big, q.w / big   # scaled first: huge components overflow
+    return math.atan2(2.0 * (w * z + x * y), (w * w + x * x) - (y * y + z * z))
 
 
 @dataclass
@@ -267,7 +275,8 @@ class Mapper:
             raise MappingError(f"odometry frame {msg.header.frame_id!r} is not {self.cfg.odom_frame!r}")
         p = msg.pose.pose.position
         tw = msg.twist.twist
-        _finite(p.x, p.y, tw.linear.x, tw.angular.z)
+        _position(p.x, p.y)
+        _finite(tw.linear.x, tw.angular.z)
         return Odom(stamp=stamp_of(msg.header), x=float(p.x), y=float(p.y), yaw=quat_yaw(msg.pose.pose.orientation),
                     v=float(tw.linear.x), w=float(tw.angular.z), frame_id=norm_frame(self.cfg.odom_frame),
                     child_frame_id=norm_frame(msg.child_frame_id) or "base_footprint")
@@ -281,6 +290,8 @@ class Mapper:
         pts = np.array([(ps.pose.position.x, ps.pose.position.y) for ps in msg.poses], dtype=float)
         if not np.isfinite(pts).all():
             raise MappingError("path has non-finite points")
+        if (np.abs(pts) > MAX_COORD).any():
+            raise MappingError(f"path has points beyond {MAX_COORD:g} m")
         frame = msg.header.frame_id or msg.poses[0].header.frame_id   # some planners fill only the poses
         self.to_odom(frame, pts[:1])          # refuse now a frame we can never map
         return frame, pts, stamp_of(msg.header)
@@ -288,7 +299,7 @@ class Mapper:
     def goal(self, msg) -> tuple[str, float, float, float, float]:
         """geometry_msgs/PoseStamped -> (frame, x, y, yaw, stamp) in its own frame."""
         p = msg.pose.position
-        _finite(p.x, p.y)
+        _position(p.x, p.y)
         yaw = quat_yaw(msg.pose.orientation)
         self.to_odom(msg.header.frame_id, np.array([[p.x, p.y]]))
         return msg.header.frame_id, float(p.x), float(p.y), yaw, stamp_of(msg.header)
