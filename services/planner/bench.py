@@ -51,7 +51,11 @@ def _random_model(agent: str, path: Path) -> Path:
     return path
 
 
-def model_for(agent: str, tmp: Path) -> tuple[str, str]:
+def model_for(agent: str, tmp: Path, given: str | None = None) -> tuple[str, str]:
+    """The model a learned plugin is timed with: ``given`` (the dqn's), else the shipped default, else
+    random weights in the default's network."""
+    if given and agent == "dqn":
+        return given, f"trained ({Path(given).name})"
     default = MODELS_DIR / f"{agent}_default.rlnav"
     if default.exists():
         return str(default), "trained"
@@ -75,15 +79,15 @@ class SensedRobot(WorldRobot):
         return state
 
 
-def decision_times(plugins, n: int, tmp: Path, done=lambda: None) -> list[dict]:
-    """``done()`` after each plugin is timed."""
+def decision_times(plugins, n: int, tmp: Path, done=lambda: None, model: str | None = None) -> list[dict]:
+    """``done()`` after each plugin is timed; ``model``: the dqn plugin's (default: the shipped one)."""
     robot = SensedRobot(World(load_scenario("scn1b"), PROFILES["burger_sim"]))
     drive(PlannerCore("teb", PROFILES["burger_sim"]), robot, seed=0)
     world, states = robot.world, robot.sensed
     out = []
     for name in plugins:
-        model, note = (model_for(name, tmp) if name in ("dqn", "qlearning") else (None, ""))
-        core = PlannerCore(name, PROFILES["burger_sim"], model=model)
+        path, note = (model_for(name, tmp, model) if name in ("dqn", "qlearning") else (None, ""))
+        core = PlannerCore(name, PROFILES["burger_sim"], model=path)
         core.set_plan(world.plan, world.goals)
         plug, core_t, cpu = [], [], []
         for i in range(n + 10):
@@ -169,6 +173,7 @@ def add_arguments(p) -> None:
     p.add_argument("--latency-planner", default="dqn", help="plugin run by the planner process for the latency")
     p.add_argument("--seconds", type=float, default=5.0, help="seconds of traffic per rate")
     p.add_argument("--rates", default="10,100", help="scan rates in Hz")
+    p.add_argument("--model", default=None, help="the dqn plugin's model (default: the shipped models/dqn_default.rlnav)")
 
 
 def run(args) -> int:
@@ -177,7 +182,7 @@ def run(args) -> int:
         tmp = Path(d)
         plugins, rates = [x for x in args.plugins.split(",") if x], [float(x) for x in args.rates.split(",")]
         bar = progress(len(plugins) + len(rates), "bench planner", unit="measurement")
-        rows = decision_times(plugins, args.n, tmp, bar.update)
+        rows = decision_times(plugins, args.n, tmp, bar.update, args.model)
         load = os.getloadavg()[0]
         print(f"decision time in process (the states of a drive through scn1b, 360 beams; load average {load:.1f} "
               f"on {os.cpu_count()} CPUs):")
@@ -187,7 +192,7 @@ def run(args) -> int:
             print(f"  {r['plugin']:<10} {r['p50_us']:>9.0f} {r['p99_us']:>9.0f}   {r['cpu_p50_us']:>9.0f} "
                   f"{r['cpu_p99_us']:>9.0f}   {r['core_p50_us']:>9.0f} {r['core_p99_us']:>9.0f}   {r['note']}")
         planner = args.latency_planner
-        model = model_for(planner, tmp)[0] if planner in ("dqn", "qlearning") else None
+        model = model_for(planner, tmp, args.model)[0] if planner in ("dqn", "qlearning") else None
         lat = latency(planner, model, rates, args.seconds, bar.update)
         bar.close()
         print(f"scan-to-cmd_vel latency between processes over Zenoh (router, planner {planner} --lockstep):")
