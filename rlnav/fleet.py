@@ -26,7 +26,6 @@ import collections
 import json
 import math
 import os
-import signal
 import sys
 import tempfile
 import time
@@ -41,7 +40,7 @@ from rlnav.log import progress
 from rlnav.procs import Supervisor, free_port, rlnav_argv, wait_port
 from rlnav.protocol import ANY_ROBOT, robot_of
 from rlnav.runtime import atomic_write
-from rlnav.soak import children_of, rss_mib
+from rlnav.soak import children_of, kill_seen, rss_mib
 from rlnav.up import robot_count, robot_names
 
 MIN_RATE_HZ = 9.5        # the floor: a robot below it (or stopped for stale data) does not keep real time
@@ -249,11 +248,7 @@ def measure(n: int, seconds: float, warmup: float, start_timeout: float, up_args
                                      for q in ("p50", "p99")}
     finally:
         kids.stop_all(timeout=30)
-        for pid in seen:   # nothing rlnav up started may outlive the bench
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        kill_seen(seen)
     rows = list(out.get("per_robot", {}).values())
     if rows:
         out["worst"] = worst(rows)

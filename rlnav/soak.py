@@ -63,6 +63,15 @@ def rss_mib(pid: int) -> float | None:
     return None
 
 
+def kill_seen(pids) -> None:
+    """SIGKILL every process ``rlnav up`` was seen to start: none may outlive the bench."""
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
 class BusWatch:
     """Counts episodes and keeps the latest status of every service, from the bus alone."""
 
@@ -203,11 +212,7 @@ def run_soak(args) -> int:
             })
     finally:
         kids.stop_all(timeout=30)
-        for pid in seen:   # nothing rlnav up started may outlive the soak
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        kill_seen(seen)
     print_report(report)
     if args.json:
         atomic_write(args.json, json.dumps(report, indent=1))
