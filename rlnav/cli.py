@@ -18,6 +18,7 @@ from rlnav.log import ENV, LEVELS, setup
 COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("rlnav.up", "start router, sim, planner, trainer and dashboard on this machine"),
     "router": ("rlnav.router", "a Zenoh router (zenoh-python session in router mode)"),
+    "acl": ("rlnav.acl", "write the robot-facing TLS router's config with access control for N robots"),
     "sim": ("services.sim.service", "the PyBullet simulator on the bus"),
     "planner": ("services.planner.service", "the local planner server on the bus"),
     "trainer": ("services.trainer.service", "the replay-buffer trainer fed by sim workers over Zenoh"),
