@@ -1,10 +1,25 @@
 #!/bin/sh
 # A private CA and one certificate per identity, for Zenoh TLS with mutual authentication (mTLS).
-# usage: make-certs.sh DIR HOST_OR_IP NAME...   e.g. make-certs.sh tls 10.0.0.5 router sim planner trainer dashboard
+# usage: make-certs.sh [--robots N] DIR HOST_OR_IP NAME...   e.g. make-certs.sh tls 10.0.0.5 router sim planner
 # The first NAME is the router (its certificate names HOST_OR_IP); the others are services, each its own
 # certificate whose common name (CN) is the subject that access_control's cert_common_names matches.
+# --robots N adds robot0 .. robot<N-1>, one identity per robot, as `rlnav acl --robots N` names them.
 set -eu
+robots=0
+if [ "${1:-}" = --robots ]; then
+  robots=${2:-}
+  case $robots in ''|*[!0-9]*) robots=0 ;; esac
+  if [ "$robots" -lt 1 ]; then
+    echo "make-certs.sh: --robots must be an integer of 1 or more, not '${2:-}'" >&2; exit 2
+  fi
+  shift 2
+fi
+if [ $# -lt 2 ]; then
+  echo "usage: make-certs.sh [--robots N] DIR HOST_OR_IP NAME..." >&2; exit 2
+fi
 dir=$1; host=$2; shift 2
+k=0
+while [ "$k" -lt "$robots" ]; do set -- "$@" "robot$k"; k=$((k + 1)); done
 mkdir -p "$dir"; cd "$dir"
 umask 077
 if [ ! -f ca.pem ]; then
