@@ -7,6 +7,8 @@
 #   ROS 1: ROS_MASTER_URI=http://turtlebot:11311 ROS_IP=<this host> docker compose --profile bridge-ros1 up bridge-ros1
 # Robots and remote services over TLS (certificates in ./tls, deploy/zenoh/make-certs.sh):
 #   docker compose --profile robots up -d router-robots
+# Its access control names robot0 and robot1; for N robots, their certificates and the config:
+#   deploy/zenoh/make-certs.sh --robots N tls HOST router; rlnav acl --robots N --out deploy/zenoh/router.json5
 # A second simulated robot (robot1, its own sim and planner) on the same router:
 #   docker compose --profile fleet up -d
 
