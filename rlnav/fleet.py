@@ -16,6 +16,9 @@ every robot's planner commands, and then listens for ``--seconds`` from a sessio
   older than 0.5 s: ``stale_stops``, or a planner/state whose status is ``stale``);
 - progress: how much nearer its goal the robot got (the best over the goals it had), from odom and goal.
 
+``--world FILE`` measures the robots in one shared world instead (``rlnav up --world``: one sim hosts
+them all, each an obstacle in the others' lidar), and prints each robot's run outcomes beside.
+
 The floor: a robot keeps real time when it commands at 9.5 Hz or more with no stale stop; the report
 says, for each N, the worst robot, and the first N at which some robot does not.
 """
@@ -187,9 +190,13 @@ def cpu_s(pid: int) -> float | None:
         return None
 
 
-def measure(n: int, seconds: float, warmup: float, start_timeout: float, up_args=(), data: str | None = None) -> dict:
-    """One fleet of ``n`` robots: start ``rlnav up``, wait for every robot, measure, stop."""
+def measure(n: int, seconds: float, warmup: float, start_timeout: float, up_args=(), data: str | None = None,
+            world: str | None = None) -> dict:
+    """One fleet of ``n`` robots: start ``rlnav up``, wait for every robot, measure, stop. With ``world``
+    (a scenario file) the robots share that one world."""
     data = data or tempfile.mkdtemp(prefix=f"rlnav-fleet{n}-")
+    if world:
+        up_args = [*up_args, "--world", world]
     port, http = free_port(), free_port()
     ep = f"tcp/127.0.0.1:{port}"
     kids = Supervisor(log_dir=data)
@@ -197,7 +204,7 @@ def measure(n: int, seconds: float, warmup: float, start_timeout: float, up_args
                                      "--data", data, *up_args), restart=False).proc
     names = set(robot_names(n))
     seen: set[int] = set()
-    out: dict = {"robots": n, "data": data}
+    out: dict = {"robots": n, "data": data, "world": world}
     try:
         wait_port(port, timeout=60, alive=lambda: up.poll() is None)
         with Bus(connect=[ep]) as bus:
@@ -276,6 +283,8 @@ def add_fleet_arguments(p) -> None:
     p.add_argument("--start-timeout", type=float, default=240.0, help="seconds for every robot to command")
     p.add_argument("--json", default=None, help="write the figures here as JSON")
     p.add_argument("--up-arg", action="append", default=[], help="one more option for rlnav up (repeatable)")
+    p.add_argument("--world", default=None, metavar="SCENARIO",
+                   help="the robots in this one shared world (rlnav up --world; scenarios/warehouse.yaml)")
 
 
 def fleet_sizes(text: str) -> list[int]:
@@ -296,7 +305,7 @@ def run_fleet(args) -> int:
     bar = progress(len(sizes), "bench fleet", unit="fleet")
     for n in sizes:
         try:
-            r = measure(n, args.seconds, args.warmup, args.start_timeout, args.up_arg)
+            r = measure(n, args.seconds, args.warmup, args.start_timeout, args.up_arg, world=args.world)
         except (TimeoutError, OSError) as e:
             r = {"robots": n, "error": str(e)}
         report["fleets"].append(r)
@@ -332,6 +341,10 @@ def print_fleet(r: dict) -> None:
     rows = [*r["per_robot"].items(), ("worst", r["worst"])]
     for name, row in rows:
         print("  " + f"{name:<9}" + "".join(f"{'-' if row[c] is None else row[c]!s:>11}" for c in cols))
+    if r.get("world"):
+        print(f"  in one world ({r['world']}), the runs that ended in the window: " + "; ".join(
+            f"{name} {', '.join(f'{k} {v}' for k, v in sorted(row['outcomes'].items())) or 'none'}"
+            for name, row in r["per_robot"].items()))
     print(f"  every robot's latencies together: p50 {r['all_latency_ms']['p50']} ms, p99 {r['all_latency_ms']['p99']} ms; "
           f"keeps real time: {'yes' if r['keeps_real_time'] else 'no'}")
 

@@ -7,6 +7,7 @@ one concrete run (start, goals, obstacles with their motion law), reproducibly f
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,6 +90,13 @@ class RunSetup:
     obstacles: list[MovingBox]
 
 
+@dataclass(frozen=True)
+class RobotPlace:
+    """One robot's part of a shared world (the file's ``robots`` section): its start and its goals."""
+    start: list                    # x, y, yaw, each a number or [lo, hi]
+    goals: list
+
+
 @dataclass
 class Scenario:
     name: str
@@ -104,6 +112,22 @@ class Scenario:
     replan: bool = True            # the planner may replan the global path on what its lidar sees
     description: str = ""
     path: str = ""
+    robots: list[RobotPlace] = field(default_factory=list)   # several robots in this one world
+
+    def for_robot(self, i: int) -> "Scenario":
+        """The scenario as robot ``i`` of a shared world drives it: the same world, its own start and goals."""
+        place = self.robots[i]
+        return dataclasses.replace(self, start=place.start, goals=place.goals)
+
+    def check_places(self, n: int) -> None:
+        """ScenarioError unless ``n`` robots can share this one world (rlnav/sim/shared.py)."""
+        if not self.robots:
+            raise ScenarioError(f"{self.name}: no 'robots' section, so no places for several robots in one world")
+        if n > len(self.robots):
+            raise ScenarioError(f"{self.name}: places for {len(self.robots)} robots in its 'robots' section, not {n}")
+        if self.obstacles:
+            raise ScenarioError(f"{self.name}: a shared world takes no 'obstacles' (its moving obstacles are the "
+                                f"robots): put shelves and pallets under world.walls")
 
     def draw(self, seed: int) -> RunSetup:
         rng = np.random.default_rng(seed)
@@ -171,7 +195,7 @@ class _Checker:
 
 
 _TOP = {"name", "description", "world", "robot", "goals", "goal_tolerance", "global_planner",
-        "obstacles", "runs", "time_limit", "replan"}
+        "obstacles", "runs", "time_limit", "replan", "robots"}
 
 
 def parse_scenario(data, where: str = "<scenario>", base=".") -> Scenario:
@@ -213,12 +237,11 @@ def parse_scenario(data, where: str = "<scenario>", base=".") -> Scenario:
         walls.append(Wall(size=tuple(c.vec(c.req(w, "size", f + "."), f + ".size", 3, positive=True)),
                           position=tuple(c.vec(c.req(w, "position", f + "."), f + ".position", 2)),
                           yaw=c.num(w.get("yaw", 0.0), f + ".yaw")))
-    robot = c.req(data, "robot")
-    start = c.vec(c.req(robot, "start", "robot."), "robot.start", 3, allow_range=True)
-    goals_raw = c.req(data, "goals")
-    if not isinstance(goals_raw, list) or not goals_raw:
-        c.fail("goals", "expected a non-empty list of [x, y]")
-    goals = [c.vec(g, f"goals[{i}]", 2, allow_range=True) for i, g in enumerate(goals_raw)]
+    robots = _robot_places(c, data.get("robots"))
+    if robots and "robot" not in data and "goals" not in data:
+        start, goals = robots[0].start, robots[0].goals      # one robot alone drives robot0's part
+    else:
+        start, goals = _place(c, data, "")
     gp = data.get("global_planner", "navfn")
     if gp not in GLOBAL_PLANNERS:
         c.fail("global_planner", f"unknown planner {gp!r} (known: {', '.join(GLOBAL_PLANNERS)})")
@@ -260,7 +283,27 @@ def parse_scenario(data, where: str = "<scenario>", base=".") -> Scenario:
     return Scenario(name=name, description=desc, bounds=((x0, y0), (x1, y1)), start=start, goals=goals,
                     goal_tolerance=c.num(data.get("goal_tolerance", 0.2), "goal_tolerance", positive=True),
                     global_planner=gp, walls=walls, obstacles=obstacles, runs=runs, replan=replan,
-                    time_limit=c.num(data.get("time_limit", 120.0), "time_limit", positive=True))
+                    time_limit=c.num(data.get("time_limit", 120.0), "time_limit", positive=True),
+                    robots=robots)
+
+
+def _place(c: _Checker, d, prefix: str) -> tuple[list, list]:
+    """A start (``robot.start``) and goals, checked, from the map ``d``; field names under ``prefix``."""
+    robot = c.req(d, "robot", prefix)
+    start = c.vec(c.req(robot, "start", prefix + "robot."), prefix + "robot.start", 3, allow_range=True)
+    goals_raw = c.req(d, "goals", prefix)
+    if not isinstance(goals_raw, list) or not goals_raw:
+        c.fail(prefix + "goals", "expected a non-empty list of [x, y]")
+    return start, [c.vec(g, f"{prefix}goals[{i}]", 2, allow_range=True) for i, g in enumerate(goals_raw)]
+
+
+def _robot_places(c: _Checker, raw) -> list[RobotPlace]:
+    """The ``robots`` section: a list of ``{robot: {start}, goals}``, each as the top level gives them."""
+    if raw is None:
+        return []
+    if not isinstance(raw, list) or not raw:
+        c.fail("robots", "expected a non-empty list of {robot: {start: [x, y, yaw]}, goals: [[x, y], ...]}")
+    return [RobotPlace(*_place(c, r, f"robots[{i}].")) for i, r in enumerate(raw)]
 
 
 def load_scenario(path) -> Scenario:

@@ -8,6 +8,10 @@ them all.
 ``--robots N`` runs robot0 .. robot<N-1>, each with its own sim and planner process, on the one router
 (the dashboard finds them on the bus). robot0 is started exactly as with one robot; robot<i> starts
 ``--scenarios`` at its i-th, so the robots are not all in the same world at once.
+
+``--world FILE`` puts them all in one world instead: one sim process hosts robot0 .. robot<N-1> in
+that scenario (its ``robots`` section gives each its start and goals; docs/scenarios.md), each an
+obstacle in the others' lidar, in real time; each robot keeps its own planner process.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import sys
 from rlnav.procs import Supervisor, rlnav_argv, wait_port
 from rlnav.runtime import stop_on_signals
 from rlnav.resources import MODELS_DIR
-from rlnav.scenario import PAPER_SCENARIOS
+from rlnav.scenario import PAPER_SCENARIOS, load_scenario
 import logging
 
 log = logging.getLogger("rlnav.up")
@@ -42,6 +46,9 @@ def add_arguments(p) -> None:
     p.add_argument("--lockstep-robot", action="store_true", help="drive the robots in lockstep (tests)")
     # a string, checked in run(): bad input gets one line, not argparse's usage
     p.add_argument("--robots", default="1", metavar="N", help="simulated robots robot0..robot<N-1> (default 1)")
+    p.add_argument("--world", default=None, metavar="SCENARIO",
+                   help="all the robots in this one world (a scenario with a 'robots' section, such as "
+                        "scenarios/warehouse.yaml), in one sim, in real time; in place of --scenarios")
 
 
 def robot_count(text: str) -> int:
@@ -65,16 +72,19 @@ def child_name(command: str, robot: str) -> str:
 
 
 def robot_children(args, conn: list[str], model: str | None, n: int) -> list[tuple[str, list[str]]]:
-    """(name, rlnav argv) of each robot's sim and planner."""
+    """(name, rlnav argv) of each robot's sim and planner; with ``--world``, the one sim of them all first."""
     scenarios = args.scenarios.split(",")
     planner = args.planner or args.agent
     out = []
+    if args.world:
+        out.append(("sim", ["sim", "--scenario", args.world, "--robots", ",".join(robot_names(n)), *conn]))
     for i, robot in enumerate(robot_names(n)):
-        k = i % len(scenarios)
-        sim = ["sim", "--scenario", ",".join(scenarios[k:] + scenarios[:k]), "--robot", robot, *conn]
-        if args.lockstep_robot:
-            sim.append("--lockstep")
-        out.append((child_name("sim", robot), sim))
+        if not args.world:
+            k = i % len(scenarios)
+            sim = ["sim", "--scenario", ",".join(scenarios[k:] + scenarios[:k]), "--robot", robot, *conn]
+            if args.lockstep_robot:
+                sim.append("--lockstep")
+            out.append((child_name("sim", robot), sim))
         if _have("services.planner.service"):
             # the sim's own profile: a TURTLEBOT3_MODEL in the shell is for a real robot, not this sim
             pargs = ["planner", "--planner", planner, "--robot", robot, "--profile", "burger_sim", *conn]
@@ -86,6 +96,14 @@ def robot_children(args, conn: list[str], model: str | None, n: int) -> list[tup
     return out
 
 
+def check_world(path: str, n: int, lockstep: bool) -> None:
+    """``--world``: ValueError with the one line to print unless the file holds ``n`` robots in real time
+    (checked here, so that a bad file is one line, not a sim restarted over and over)."""
+    if lockstep:
+        raise ValueError("--world runs in real time only: a shared world has no lockstep (--lockstep-robot)")
+    load_scenario(path).check_places(n)
+
+
 def _have(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
@@ -93,6 +111,8 @@ def _have(module: str) -> bool:
 def run(args) -> int:
     try:
         n = robot_count(args.robots)
+        if args.world:
+            check_world(args.world, n, args.lockstep_robot)
     except ValueError as e:
         print(f"rlnav up: {e}", file=sys.stderr)
         return 2

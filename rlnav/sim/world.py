@@ -14,6 +14,10 @@ One PyBullet client serves any number of scenarios (``load``), and a new run of 
 moves the bodies it has instead of making new ones. ``box_ranges`` casts the same scan in closed form
 (the training environment's lidar), equal to ``rayTestBatch`` within a millimetre (tests/test_lidar.py).
 No I/O here: ``services/sim/service.py`` puts this world on the bus, ``env.py`` behind Gymnasium.
+
+Several robots can share one world (``World(..., host=first)``, rlnav/sim/shared.py): each is a body
+in the same PyBullet client, and each robot's ``peers`` are the others, which its rays hit and its
+contact test touches. A world with no peers computes exactly what it did before they existed.
 """
 
 from __future__ import annotations
@@ -122,18 +126,28 @@ def _columns(size, position, yaw=0.0) -> list[float]:
 class World:
     def __init__(self, scenario: Scenario, profile: RobotProfile = PROFILES["burger_sim"],
                  lidar: LidarConfig | None = None, dt: float = 0.1,
-                 perturbation: Perturbation | None = None):
+                 perturbation: Perturbation | None = None, host: "World | None" = None):
+        """``host``: the world of another robot whose PyBullet client and walls this robot shares (it
+        takes no boxes of its own: a shared world's scenario has none)."""
         self.base_profile = profile
         self.profile = profile
         self.lidar = lidar or LidarConfig()
         self.perturb = perturbation or Perturbation()
         self.dt = dt
-        self.client = pb.connect(pb.DIRECT)
-        self._shapes: dict[tuple, int] = {}
-        self._walls: list[int] = []
+        self.host = host
+        self.peers: list[World] = []    # the other robots in this PyBullet world
         self._boxes: list[int] = []
         self._box_sizes: list = []
-        self.load(scenario)
+        if host is None:
+            self.client = pb.connect(pb.DIRECT)
+            self._shapes: dict[tuple, int] = {}
+            self._walls: list[int] = []
+            self.load(scenario)
+        else:
+            if scenario.obstacles or scenario.walls != host.scenario.walls:
+                raise ValueError("a robot sharing a world takes its host's walls and no boxes of its own")
+            self.client, self._shapes, self._walls, self._wall_geo = host.client, host._shapes, host._walls, host._wall_geo
+            self.scenario, self.setup = scenario, None
         self._robot = pb.createMultiBody(
             baseMass=0.0, physicsClientId=self.client, baseCollisionShapeIndex=self._robot_shape(profile),
             basePosition=[0, 0, profile.height / 2])
@@ -179,6 +193,8 @@ class World:
                                   baseOrientation=pb.getQuaternionFromEuler([0, 0, yaw]))
 
     def close(self) -> None:
+        if self.host is not None:       # the host's client: it closes it
+            self.client = None
         if self.client is not None and pb.isConnected(self.client):
             pb.disconnect(self.client)
         self.client = None
@@ -259,6 +275,11 @@ class World:
         """Advance one control period under a velocity command (clamped; non-finite stops)."""
         if self.outcome is not None:
             return StepInfo(self.outcome, False, self.clearance)
+        self.move(v_cmd, w_cmd)
+        return self.judge()
+
+    def move(self, v_cmd: float, w_cmd: float) -> None:
+        """The motion of one period, without its outcome (a shared world moves every robot, then judges)."""
         if not (math.isfinite(v_cmd) and math.isfinite(w_cmd)):
             v_cmd = w_cmd = 0.0
         v_cmd, w_cmd = self.profile.clamp(v_cmd, w_cmd)
@@ -285,6 +306,9 @@ class World:
             self.odom_err += self.rng.normal(0.0, 1.0, 3) * np.array([d, d, d * 0.5])
         self.t += dt
         self._place()
+
+    def judge(self) -> StepInfo:
+        """The outcome of the period just moved: contact, bounds, goals, time."""
         self.clearance = self._clearance()
         reached = False
         (x0, y0), (x1, y1) = self.scenario.bounds
@@ -308,14 +332,68 @@ class World:
         near = np.flatnonzero(self._distances() <= TOUCH_MARGIN)
         bodies = self._boxes + self._walls
         return any(pb.getClosestPoints(self._robot, bodies[i], distance=0.0, physicsClientId=self.client)
-                   for i in near)
+                   for i in near) or any(self._peer_distance(p, 0.0) <= 0.0 for p in self._near_peers(TOUCH_MARGIN))
+
+    # ------------------------------------------------------------ other robots
+
+    def body_columns(self) -> list[float]:
+        """This robot's body as a box's columns (cx, cy, hx, hy, cos, sin): the square around its disc, or
+        the rectangle around its footprint; what another robot's culls take it for."""
+        if not self.profile.footprint:
+            r = self.profile.radius
+            return [self.x, self.y, r, r, 1.0, 0.0]
+        fx, fy = np.asarray(self.profile.footprint, dtype=float).T
+        bx, by = (fx.min() + fx.max()) / 2.0, (fy.min() + fy.max()) / 2.0
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return [self.x + c * bx - s * by, self.y + s * bx + c * by, (fx.max() - fx.min()) / 2.0,
+                (fy.max() - fy.min()) / 2.0, c, s]
+
+    def set_peers(self, peers: list["World"]) -> None:
+        """The other robots in this PyBullet world, each placed by a ``reset`` of its own."""
+        self.peers = list(peers)
+        if self.setup is not None:
+            self.clearance = self._clearance()
+
+    def _peer_geo(self) -> np.ndarray:
+        """The other robots' bodies as box columns, one row each."""
+        return np.array([p.body_columns() for p in self.peers]).reshape(-1, 6)
+
+    def _seen_geo(self) -> np.ndarray:
+        """Every body the lidar may meet as columns: the boxes, the walls, then the other robots."""
+        return np.vstack([self._geo, self._peer_geo()]) if self.peers else self._geo
+
+    def _peer_box_distances(self) -> np.ndarray:
+        """From this robot's disc to each other robot's box (never more than to its body)."""
+        return _circle_boxes(self.x, self.y, self.profile.radius, self._peer_geo())
+
+    def clear_of_peers(self, x: float, y: float, margin: float) -> bool:
+        """Whether this robot's disc at (x, y) would lie farther than ``margin`` from every other robot."""
+        return bool(np.all(_circle_boxes(x, y, self.profile.radius, self._peer_geo()) > margin))
+
+    def _near_peers(self, reach: float) -> list["World"]:
+        """The other robots whose box lies within ``reach`` of this robot's disc."""
+        if not self.peers:
+            return []
+        return [p for p, d in zip(self.peers, self._peer_box_distances()) if d <= reach]
+
+    def _peer_distance(self, peer: "World", reach: float) -> float:
+        """PyBullet's distance between the two bodies (<= 0 in contact), inf beyond ``reach``."""
+        pts = pb.getClosestPoints(self._robot, peer._robot, distance=reach, physicsClientId=self.client)
+        return min((q[8] for q in pts), default=math.inf)
+
+    def _peer_clearance(self, reach: float) -> float:
+        """Distance from this robot's body to the nearest other robot, if it is within ``reach``."""
+        return min((self._peer_distance(p, reach) for p in self._near_peers(reach)), default=math.inf)
 
     def _distances(self) -> np.ndarray:
         return _circle_boxes(self.x, self.y, self.profile.radius, self._geo)
 
     def _clearance(self) -> float:
-        """Distance from the robot's body to the nearest box or wall."""
-        return self._polygon_clearance() if self.profile.footprint else self._circle_clearance()
+        """Distance from the robot's body to the nearest box, wall or other robot."""
+        out = self._polygon_clearance() if self.profile.footprint else self._circle_clearance()
+        if self.peers:
+            out = min(out, self._peer_clearance(min(out, self.lidar.range_max)))
+        return out
 
     def _polygon_clearance(self) -> float:
         """A polygon body's clearance, PyBullet's distance of its prism: asked of the body nearest the
@@ -358,7 +436,10 @@ class World:
         """One lidar sweep: PyBullet's rayTestBatch from the lidar's height, cast only for the beams
         that can meet some body (the others hit nothing)."""
         L = self.lidar
-        if self._circle_clearance() + self.profile.radius > L.range_max + 1e-6:
+        nearest = self._circle_clearance()
+        if self.peers:
+            nearest = min(nearest, float(self._peer_box_distances().min()))
+        if nearest + self.profile.radius > L.range_max + 1e-6:
             # nothing lies within range, so no ray can hit (saves the batch)
             return L.drop(np.full(L.beams, np.inf), self.rng)
         cast = self._beams_near()
@@ -382,14 +463,16 @@ class World:
             hit[cast] = np.asarray(ids) >= 0
         return L.measure(r, hit, self.rng)
 
-    def _sectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The bodies a beam can meet and the beams each can: body ``i`` of ``near`` can be met by
+    def _sectors(self, geo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The bodies a beam can meet and the beams each can: body ``i`` of ``near`` (rows of ``geo``,
+        default every body the lidar may meet) can be met by
         the beams ``lo[i]`` to ``lo[i] + width[i] - 1`` (mod the beam count), those within the angle
         its corners span (the box grown by a millimetre) widened by a beam either side; every beam
         where the box holds the lidar."""
         L, n = self.lidar, self.lidar.beams
-        near = np.flatnonzero(_circle_boxes(self.x, self.y, 0.0, self._geo) <= L.range_max + 1e-3)
-        cx, cy, hx, hy, c, s = self._geo[near].T
+        geo = self._seen_geo() if geo is None else geo
+        near = np.flatnonzero(_circle_boxes(self.x, self.y, 0.0, geo) <= L.range_max + 1e-3)
+        cx, cy, hx, hy, c, s = geo[near].T
         hx, hy = hx + 1e-3, hy + 1e-3
         px, py = cx - self.x, cy - self.y
         centre = np.arctan2(py, px)
@@ -416,16 +499,17 @@ class World:
 
     def analytic_ranges(self) -> np.ndarray:
         """The same sweep in closed form (``box_ranges``), each body cast only by the beams that can
-        meet it, with the same noise and dropout."""
+        meet it, with the same noise and dropout; another robot is taken for its box (``body_columns``)."""
         L = self.lidar
-        near, lo, width = self._sectors()
+        geo = self._seen_geo()
+        near, lo, width = self._sectors(geo)
         body = np.repeat(near, width)
         beam = (np.repeat(lo, width) + np.arange(len(body)) - np.repeat(np.cumsum(width) - width, width)) % L.beams
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         cos_d = c * self._cos[beam] - s * self._sin[beam]
         sin_d = s * self._cos[beam] + c * self._sin[beam]
         r = np.full(L.beams, np.inf)
-        np.minimum.at(r, beam, _slab(self.x, self.y, cos_d, sin_d, self._geo[body], L.range_min, L.range_max))
+        np.minimum.at(r, beam, _slab(self.x, self.y, cos_d, sin_d, geo[body], L.range_min, L.range_max))
         return L.measure(r, np.isfinite(r), self.rng)
 
     def scan(self, stamp: float | None = None) -> Scan:

@@ -13,6 +13,7 @@ be taken twice or for the wrong state, however late it comes.
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import time
@@ -27,7 +28,8 @@ from rlnav.protocol import RobotKeys
 from rlnav.runtime import stop_on_signals
 from rlnav.scenario import RunSetup, ScenarioError, load_scenario
 from rlnav.sim.run import CMD_TIMEOUT_S, RunRecorder
-from rlnav.sim.world import LidarConfig, Perturbation, World
+from rlnav.sim.shared import SharedWorld
+from rlnav.sim.world import LidarConfig, Perturbation, StepInfo, World
 from rlnav.log import log
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz (Zenoh does not latch)
@@ -100,11 +102,14 @@ class SimNode:
 
     # ------------------------------------------------------------ runs
 
+    def next_seed(self) -> int:
+        return self.base_seed + self.run_index + 1
+
     def next_run(self) -> bool:
+        seed = self.next_seed()
         self.run_index += 1
         if self.runs is not None and self.run_index >= self.runs:
             return False
-        seed = self.base_seed + self.run_index
         self.world = self.worlds[self.run_index % len(self.worlds)]
         self.world.reset(seed)
         self.recorder = RunRecorder(self.world)
@@ -138,10 +143,14 @@ class SimNode:
 
     def step(self, cmd: Twist) -> bool:
         """One control period; publishes the new state; False when the run has ended."""
+        t0 = self.world.t
+        return self.stepped(self.world.step(cmd.v, cmd.w), t0)
+
+    def stepped(self, info: StepInfo, t0: float) -> bool:
+        """What follows a step of the world from its time ``t0``: the clock, the record, the new state,
+        the events; False when the run has ended."""
         w = self.world
-        dt_before = w.t
-        info = w.step(cmd.v, cmd.w)
-        self.clock += w.t - dt_before
+        self.clock += w.t - t0
         self.steps += 1
         self.recorder.sample()
         if w.outcome is None or not self.lockstep:
@@ -188,37 +197,104 @@ class SimNode:
 
     def run_realtime(self, stop) -> None:
         self.lockstep = False
-        cmd = Twist()
-        cmd_at = -math.inf
-
-        def on_cmd(key, t: Twist):
-            nonlocal cmd, cmd_at
-            cmd, cmd_at = t, time.monotonic()
-
-        self.bus.on(self.keys.cmd_vel, msg.decode_twist, on_cmd, maxsize=8)
+        cmd = LatestCommand(self.bus, self.keys.cmd_vel)
         if not self.next_run():
             return
-        period = self.world.dt
-        next_tick = time.monotonic() + period
-        while not stop.is_set():
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                stop.wait(delay)
-            next_tick += period
-            if next_tick < time.monotonic() - period:  # fell far behind: do not spiral
-                next_tick = time.monotonic() + period
+        tick = Ticker(self.world.dt)
+        while tick.wait(stop):
             self.maybe_republish()
             self.apply_goal_requests()
-            c = cmd if time.monotonic() - cmd_at <= CMD_TIMEOUT_S else Twist()
-            if not self.step(c):
+            if not self.step(cmd.now()):
                 # keep publishing for a second with the robot stopped, then the next run
                 end = time.monotonic() + PAUSE_AFTER_OUTCOME_S
                 while time.monotonic() < end and not stop.is_set():
-                    stop.wait(period)
+                    stop.wait(tick.period)
                     self.publish_state()
                 if not self.next_run():
                     return
-                next_tick = time.monotonic() + period
+                tick.restart()
+
+
+class SharedSim:
+    """Several robots in one world (rlnav/sim/shared.py), each a SimNode of its own on its own keys,
+    stepped together in real time: each period every robot whose run goes on moves under its latest
+    command, then each publishes its state. A robot whose run has ended stands still for a second,
+    publishing, as one robot's sim does, then starts its next run once no other robot stands on its
+    start; it keeps its own run count, seeds and outcomes."""
+
+    def __init__(self, bus: Bus, shared: SharedWorld, robots: list[str], base_seed: int, runs: int | None):
+        self.shared = shared
+        self.nodes = [SimNode(bus, [w], robot, base_seed, runs) for robot, w in zip(robots, shared.robots)]
+
+    def run_realtime(self, stop) -> None:
+        commands = [LatestCommand(n.bus, n.keys.cmd_vel) for n in self.nodes]
+        resume_at: dict[int, float] = {}     # robots between two runs: when the next may start
+        done = set()                          # robots whose runs are all made
+        for i, n in enumerate(self.nodes):
+            if not n.next_run():
+                done.add(i)
+        tick = Ticker(self.shared.robots[0].dt)
+        while len(done) < len(self.nodes) and tick.wait(stop):
+            driving = [i for i in range(len(self.nodes)) if i not in resume_at and i not in done]
+            for i in driving:
+                self.nodes[i].maybe_republish()
+                self.nodes[i].apply_goal_requests()
+            t0, moves = {}, {}
+            for i in driving:
+                cmd = commands[i].now()
+                t0[i], moves[i] = self.nodes[i].world.t, (cmd.v, cmd.w)
+            for i, info in self.shared.step(moves).items():
+                if not self.nodes[i].stepped(info, t0[i]):
+                    resume_at[i] = time.monotonic() + PAUSE_AFTER_OUTCOME_S
+            for i, at in list(resume_at.items()):
+                self.nodes[i].publish_state()
+                if time.monotonic() >= at and self.start_is_clear(i):
+                    del resume_at[i]
+                    if not self.nodes[i].next_run():
+                        done.add(i)
+
+    def start_is_clear(self, i: int) -> bool:
+        """Whether robot ``i``'s next run may start: no other robot stands on its start."""
+        n = self.nodes[i]
+        x, y, _ = n.world.scenario.draw(n.next_seed()).start
+        return self.shared.clear_at(i, x, y)
+
+
+class LatestCommand:
+    """A robot's latest cmd_vel, zero once none has come for ``CMD_TIMEOUT_S`` (the base's watchdog)."""
+
+    def __init__(self, bus: Bus, key: str):
+        self.cmd, self.at = Twist(), -math.inf
+        bus.on(key, msg.decode_twist, self._on_cmd, maxsize=8)
+
+    def _on_cmd(self, key, t: Twist) -> None:
+        self.cmd, self.at = t, time.monotonic()
+
+    def now(self) -> Twist:
+        return self.cmd if time.monotonic() - self.at <= CMD_TIMEOUT_S else Twist()
+
+
+class Ticker:
+    """Real time: one tick every ``period`` of wall time; one that falls far behind starts afresh."""
+
+    def __init__(self, period: float):
+        self.period = period
+        self.restart()
+
+    def restart(self) -> None:
+        self.next = time.monotonic() + self.period
+
+    def wait(self, stop) -> bool:
+        """Wait for the next tick; False once ``stop`` is set."""
+        if stop.is_set():
+            return False
+        delay = self.next - time.monotonic()
+        if delay > 0:
+            stop.wait(delay)
+        self.next += self.period
+        if self.next < time.monotonic() - self.period:  # fell far behind: do not spiral
+            self.restart()
+        return True
 
 
 # ---------------------------------------------------------------- CLI
@@ -238,11 +314,31 @@ def add_world_arguments(p) -> None:
 
 def world_from_args(args, scenario: str | None = None) -> World:
     sc = load_scenario(scenario or args.scenario)
+    return World(sc, get_profile(args.profile), lidar_from_args(args), dt=args.period, perturbation=Perturbation())
+
+
+def lidar_from_args(args) -> LidarConfig:
     if args.beams < 12 or args.beams > msg.MAX_BEAMS:
         raise ScenarioError(f"--beams must be in [12, {msg.MAX_BEAMS}]")
-    return World(sc, get_profile(args.profile),
-                 LidarConfig(beams=args.beams, range_max=args.range_max, noise_std=args.lidar_noise,
-                             dropout=args.lidar_dropout), dt=args.period, perturbation=Perturbation())
+    return LidarConfig(beams=args.beams, range_max=args.range_max, noise_std=args.lidar_noise,
+                       dropout=args.lidar_dropout)
+
+
+def shared_world_from_args(args) -> SharedWorld:
+    """The one world of ``--robots``: a scenario with a place for each robot; real time only."""
+    if args.lockstep:
+        raise ScenarioError("--robots: a shared world runs in real time only (lockstep drives one robot)")
+    if "," in args.scenario:
+        raise ScenarioError("--robots: a shared world is one scenario, not a list")
+    return SharedWorld(load_scenario(args.scenario), len(args.robots), get_profile(args.profile), lidar_from_args(args),
+                       dt=args.period, seed=args.seed)
+
+
+def robot_list(text: str) -> list[str]:
+    names = [r.strip() for r in text.split(",")]
+    if not all(names) or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"expected distinct robot names separated by commas, not {text!r}")
+    return names
 
 
 def add_arguments(p) -> None:
@@ -252,9 +348,14 @@ def add_arguments(p) -> None:
                    help="each cmd_vel advances one control period (else: real time)")
     p.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i")
     p.add_argument("--runs", type=int, default=None, help="stop after this many runs (default: forever)")
+    p.add_argument("--robots", type=robot_list, default=None, metavar="NAMES",
+                   help="several robots in one world, a comma list (robot0,robot1): the i-th takes the "
+                        "scenario's i-th place in its 'robots' section (real time only; --robot is not used)")
 
 
 def run(args) -> int:
+    if args.robots is not None:
+        return run_shared(args)
     try:
         worlds = [world_from_args(args, s) for s in args.scenario.split(",")]
     except (ScenarioError, ValueError) as e:
@@ -268,4 +369,19 @@ def run(args) -> int:
         (node.run_lockstep if args.lockstep else node.run_realtime)(stop)
     for w in worlds:
         w.close()
+    return 0
+
+
+def run_shared(args) -> int:
+    try:
+        shared = shared_world_from_args(args)
+    except (ScenarioError, ValueError) as e:
+        print(f"rlnav sim: {e}", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    with Bus.from_args(args) as bus:
+        sim = SharedSim(bus, shared, args.robots, args.seed, args.runs)
+        log.info(f"sim {args.scenario} robots={','.join(args.robots)} in one world, real-time period={args.period}s")
+        sim.run_realtime(stop)
+    shared.close()
     return 0
