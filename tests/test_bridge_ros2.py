@@ -94,13 +94,13 @@ def test_ros2_bridge_maps_both_ways(procs, router, layout_name, namespace):
         layout = wire.Layout(layout_name, CODEC, namespace=namespace, zid="ffff")
         ros = RosSide(bus, layout)
         out = {k: collect(bus, f"rlnav/robot0/{k}") for k in ("scan", "odom", "plan", "goal", "bridge/status")}
-        cmd_ep = layout.endpoint("/cmd_vel", wire.TWIST, "MS")
+        cmd_ep = layout.endpoint("cmd_vel", wire.TWIST, "MS")   # relative: under the namespace
         cmd_key = layout.subscribe_key(cmd_ep)
         expected = {"zenoh-bridge-ros2dds": f"{namespace}/cmd_vel" if namespace else "cmd_vel",
                     "rmw_zenoh": "0/cmd_vel/geometry_msgs::msg::dds_::Twist_/*"}[layout_name]
         assert cmd_key == expected
         cmds = collect(bus, cmd_key)
-        status_ep = layout.endpoint("/rlnav/goal_status", wire.STRING, "MS")
+        status_ep = layout.endpoint("rlnav/goal_status", wire.STRING, "MS")
         statuses = collect(bus, layout.subscribe_key(status_ep))
         assert wait_for(lambda: out["bridge/status"], 15), bridge.stdout.read() if bridge.poll() is not None else ""
 
@@ -111,10 +111,10 @@ def test_ros2_bridge_maps_both_ways(procs, router, layout_name, namespace):
         ranges[10] = 0.0            # LDS-01's "no return"
 
         def robot_publishes():   # as a robot does, at its rate, until the bridge has passed it on
-            ros.put("/tf", wire.TF, tf_msg(now, 1.0, 2.0, math.pi / 2))
-            ros.put("/scan", wire.SCAN, scan_msg(now, ranges))
-            ros.put("/odom", wire.ODOM, odom_msg(now, 1.5, -0.5, 0.3, 0.2, -0.1))
-            ros.put("/plan", wire.PATH, path_msg(now, [(1.0, 2.0), (1.0, 3.0), (0.0, 3.0)]))   # in map
+            ros.put("tf", wire.TF, tf_msg(now, 1.0, 2.0, math.pi / 2))
+            ros.put("scan", wire.SCAN, scan_msg(now, ranges))
+            ros.put("odom", wire.ODOM, odom_msg(now, 1.5, -0.5, 0.3, 0.2, -0.1))
+            ros.put("plan", wire.PATH, path_msg(now, [(1.0, 2.0), (1.0, 3.0), (0.0, 3.0)]))   # in map
             return out["scan"] and out["odom"] and out["plan"] and out["goal"]
         assert wait_for(robot_publishes, 10, step=0.1)
         s = msg.decode_scan(out["scan"][-1][0])
@@ -128,7 +128,7 @@ def test_ros2_bridge_maps_both_ways(procs, router, layout_name, namespace):
         np.testing.assert_allclose(p.points, [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]], atol=1e-9)
         g = msg.decode_goal(out["goal"][-1][0])     # no goal topic yet: the plan's end
         assert (g.x, g.y) == pytest.approx((1.0, 1.0), abs=1e-9)
-        assert wait_for(lambda: ros.put("/goal_pose", wire.POSE, T[wire.POSE](
+        assert wait_for(lambda: ros.put("goal_pose", wire.POSE, T[wire.POSE](
             header=header(now, "odom"), pose=pose(4.0, -1.0, 1.0))) or
             msg.decode_goal(out["goal"][-1][0]).x == pytest.approx(4.0), 10, step=0.1)
         assert msg.decode_goal(out["goal"][-1][0]).yaw == pytest.approx(1.0)
@@ -160,11 +160,11 @@ def test_ros2_bridge_maps_both_ways(procs, router, layout_name, namespace):
         # Bad input: each dropped and counted, none forwarded, the bridge still up.
         n_scan, n_odom = len(out["scan"]), len(out["odom"])
         def robot_misbehaves():
-            ros.put("/scan", wire.SCAN, scan_msg(now, np.full(360, np.nan)))          # NaN ranges
-            ros.put("/odom", wire.ODOM, odom_msg(now, 0, 0, 0, 0, 0, frame="base_link"))  # wrong frame
-            ros.put("/plan", wire.PATH, path_msg(now, []))                             # empty path
-            ros.put("/scan", wire.SCAN, raw=b"\x00\x01\x00\x00\xff\xff")               # truncated CDR
-            ros.put("/odom", wire.ODOM, raw=b"not cdr at all")
+            ros.put("scan", wire.SCAN, scan_msg(now, np.full(360, np.nan)))          # NaN ranges
+            ros.put("odom", wire.ODOM, odom_msg(now, 0, 0, 0, 0, 0, frame="base_link"))  # wrong frame
+            ros.put("plan", wire.PATH, path_msg(now, []))                             # empty path
+            ros.put("scan", wire.SCAN, raw=b"\x00\x01\x00\x00\xff\xff")               # truncated CDR
+            ros.put("odom", wire.ODOM, raw=b"not cdr at all")
             st = msg.unpack(out["bridge/status"][-1][0])["dropped"]
             return st.get("scan", 0) >= 2 and st.get("odom", 0) >= 2 and st.get("plan", 0) >= 1
         assert wait_for(robot_misbehaves, 10, step=0.3), msg.unpack(out["bridge/status"][-1][0])
@@ -217,8 +217,14 @@ def test_wire_formats_match_rmw_zenoh_design():
     att = layout.attachment(ep, 123456789)
     assert len(att) == 33 and struct.unpack("<qqB", att[:17]) == (1, 123456789, 16)
     assert wire.Layout("rmw_zenoh", CODEC, namespace="bot1", node="n").node_token().endswith("/NN/%/%bot1/n")
+    # names resolve as ROS resolves them: a relative one under the namespace, an absolute one as it is
+    ns_layout = wire.Layout("zenoh-bridge-ros2dds", CODEC, namespace="bot1")
     assert wire.Layout("zenoh-bridge-ros2dds", CODEC, namespace="/bot1/").key(
-        wire.Layout("zenoh-bridge-ros2dds", CODEC, namespace="bot1").endpoint("/scan", wire.SCAN, "MS")) == "bot1/scan"
+        ns_layout.endpoint("scan", wire.SCAN, "MS")) == "bot1/scan"
+    assert ns_layout.key(ns_layout.endpoint("/map", wire.MAP, "MS")) == "map"
+    rmw_ns = wire.Layout("rmw_zenoh", CODEC, namespace="bot1", node="n")
+    assert rmw_ns.key(rmw_ns.endpoint("scan", wire.SCAN, "MS")).startswith("0/bot1/scan/sensor_msgs::msg::dds_::LaserScan_/")
+    assert "/MS/%/%bot1/n/%bot1%scan/" in rmw_ns.endpoint_token(rmw_ns.endpoint("scan", wire.SCAN, "MS"))
     with pytest.raises(ValueError):
         wire.Layout("dds", CODEC)
     with pytest.raises(wire.WireError):
@@ -243,7 +249,7 @@ def test_ros2_bridge_on_a_separate_ros_router(procs, router):
         leaked = collect(bus, "0/**")
         assert wait_for(lambda: status, 15)
         ranges = np.full(360, 2.0, dtype=np.float32)
-        assert wait_for(lambda: (ros.put("/scan", wire.SCAN, scan_msg(time.time(), ranges)) or scans), 5)
+        assert wait_for(lambda: (ros.put("scan", wire.SCAN, scan_msg(time.time(), ranges)) or scans), 5)
         assert msg.decode_scan(scans[-1][0]).ranges[0] == pytest.approx(2.0)
         bus.put("rlnav/robot0/cmd_vel", msg.encode_twist(msg.Twist(0.1, 0.2)))
         assert wait_for(lambda: cmds)

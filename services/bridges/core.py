@@ -11,11 +11,16 @@ Frames: everything is taken in odom's frame by default, no TF needed. A plan or 
 (amcl, Nav2) is moved into odom's frame with the latest ``map -> odom`` transform seen on ``/tf``. The
 scan is moved into the base's frame (:func:`scan_in_base`) with ``base_footprint -> <scan frame>`` from
 ``/tf_static``, or the profile's laser offset where ``/tf_static`` has none.
+
+Many robots: a namespace puts the robot's topics under it (:func:`ros_name`, as ROS resolves a node's
+names) and a TF prefix names its frames (``bot1/odom``, ``bot1/base_footprint``: :func:`prefixed`);
+the map frame stays shared unless given.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +41,37 @@ BASE_FRAMES = ("base_footprint", "base_link")
 STOP_REPEAT_S = 1.0        # ... and keeps sending zeros this long, then leaves /cmd_vel to others (teleop)
 
 
+# A ROS name's token (rcl's and rosgraph's rules, the stricter of the two): letters, digits and '_',
+# not starting with a digit.
+NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def check_name(what: str, name: str) -> str:
+    """``name`` (a namespace or a TF prefix, leading and trailing '/' allowed) without its slashes;
+    ValueError with the reason when it is not a valid ROS name. '' (or '/', the root) is none."""
+    inner = name.strip("/")
+    if not inner or all(NAME_TOKEN.fullmatch(t) for t in inner.split("/")):
+        return inner
+    raise ValueError(f"{what} {name!r} is not a valid ROS name (tokens of letters, digits and '_', "
+                     "not starting with a digit, separated by single '/')")
+
+
+def ros_name(namespace: str, name: str) -> str:
+    """The fully qualified name of topic ``name`` for a node in ``namespace``, as ROS resolves it: a
+    relative name (``scan``, the bridges' defaults) goes under the namespace (``/bot1/scan``), an
+    absolute one (``/map``) stays as it is."""
+    if name.startswith("/"):
+        return "/" + name.strip("/")
+    ns = namespace.strip("/")
+    return f"/{ns}/{name.strip('/')}" if ns else "/" + name.strip("/")
+
+
+def prefixed(tf_prefix: str, frame: str) -> str:
+    """``frame`` of the robot with TF prefix ``tf_prefix``: ``odom`` -> ``bot1/odom`` (none: unchanged)."""
+    p = tf_prefix.strip("/")
+    return f"{p}/{norm_frame(frame)}" if p else frame
+
+
 class MappingError(ValueError):
     """A ROS message that cannot be mapped (wrong frame, NaN ranges, empty path, malformed)."""
 
@@ -50,13 +86,18 @@ class BridgeConfig:
     cmd_timeout: float = CMD_TIMEOUT_S       # planner silent this long: the bridge sends zeros itself
     goal_timeout: float = GOAL_TIMEOUT_S     # a goal active this long has failed
     profile: RobotProfile = field(default_factory=lambda: get_profile("turtlebot3_burger"))
+    base_frames: tuple[str, ...] = BASE_FRAMES   # the robot's base, with its TF prefix
 
 
 def config_from_args(args) -> BridgeConfig:
-    """The options of ``rlnav bridge ros1|ros2`` (services/bridges/cli.py) as a config."""
-    return BridgeConfig(odom_frame=args.odom_frame, map_frame=args.map_frame, scan_frames=tuple(args.scan_frame),
+    """The options of ``rlnav bridge ros1|ros2`` (services/bridges/cli.py) as a config: the robot's
+    frames (odom, the scan's, the base's) carry ``--tf-prefix``, the map frame does not."""
+    tf_prefix = getattr(args, "tf_prefix", "")
+    return BridgeConfig(odom_frame=prefixed(tf_prefix, args.odom_frame), map_frame=args.map_frame,
+                        scan_frames=tuple(prefixed(tf_prefix, f) for f in args.scan_frame),
                         max_nan_fraction=args.max_nan_fraction, cmd_timeout=args.cmd_timeout,
-                        goal_timeout=getattr(args, "goal_timeout", GOAL_TIMEOUT_S), profile=get_profile(args.profile))
+                        goal_timeout=getattr(args, "goal_timeout", GOAL_TIMEOUT_S), profile=get_profile(args.profile),
+                        base_frames=tuple(prefixed(tf_prefix, f) for f in BASE_FRAMES))
 
 
 def norm_frame(f: str) -> str:
@@ -222,10 +263,11 @@ class Mapper:
 
     def laser(self, frame: str) -> tuple[Transform2D, str]:
         """base -> the scan's ``frame`` and where it comes from: /tf_static's chain from the frame up to
-        the highest of BASE_FRAMES on it, else the profile's laser offset."""
+        the highest of the base's frames on it, else the profile's laser offset."""
         f, t, found = norm_frame(frame), Transform2D(), None
+        bases = {norm_frame(b) for b in self.cfg.base_frames}
         for _ in range(32):                  # a loop in a bad /tf_static cannot hang the bridge
-            if f in BASE_FRAMES:
+            if f in bases:
                 found = (t, f)
             if f not in self.static:
                 break
@@ -238,7 +280,7 @@ class Mapper:
     def scan_in_base(self, scan: Scan) -> tuple[Scan, str]:
         """The scan in the base's frame (scan_in_base) and the source of the laser's transform."""
         laser, source = self.laser(scan.frame_id)
-        return scan_in_base(scan, laser), source
+        return scan_in_base(scan, laser, self.cfg.base_frames[0]), source
 
     # ------------------------------------------------------------ messages
 
@@ -279,7 +321,7 @@ class Mapper:
         _finite(tw.linear.x, tw.angular.z)
         return Odom(stamp=stamp_of(msg.header), x=float(p.x), y=float(p.y), yaw=quat_yaw(msg.pose.pose.orientation),
                     v=float(tw.linear.x), w=float(tw.angular.z), frame_id=norm_frame(self.cfg.odom_frame),
-                    child_frame_id=norm_frame(msg.child_frame_id) or "base_footprint")
+                    child_frame_id=norm_frame(msg.child_frame_id) or norm_frame(self.cfg.base_frames[0]))
 
     def path(self, msg) -> tuple[str, np.ndarray, float]:
         """nav_msgs/Path -> (frame, points in that frame, stamp); moved to odom at each publication."""

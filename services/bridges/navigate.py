@@ -26,8 +26,9 @@ MAX_MAP_CELLS = 4000 * 4000
 MIN_MAP_RESOLUTION = 1e-3   # m; a finer cell is corrupt: the inflation's rings (radius / resolution) never end
 
 
-def occupancy_map(msg) -> tuple[str, OccupancyMap]:
-    """nav_msgs/OccupancyGrid (ROS 1 or ROS 2) -> its frame and an :class:`OccupancyMap`."""
+def occupancy_map(msg, default_frame: str = "map") -> tuple[str, OccupancyMap]:
+    """nav_msgs/OccupancyGrid (ROS 1 or ROS 2) -> its frame (``default_frame`` where it has none) and
+    an :class:`OccupancyMap`."""
     info = msg.info
     w, h, res = int(info.width), int(info.height), float(info.resolution)
     if not (w > 0 and h > 0 and w * h <= MAX_MAP_CELLS and math.isfinite(res) and res >= MIN_MAP_RESOLUTION):
@@ -44,7 +45,7 @@ def occupancy_map(msg) -> tuple[str, OccupancyMap]:
                      1.0 - 2.0 * (o.orientation.y ** 2 + o.orientation.z ** 2))
     # rows run along y, each row along x: the grid's [i, j] is (x, y)
     occupied = np.ascontiguousarray((data.reshape(h, w) > OCCUPIED).T)
-    frame = norm_frame(msg.header.frame_id) or "map"
+    frame = norm_frame(msg.header.frame_id) or norm_frame(default_frame)
     return frame, OccupancyMap(occupied=occupied, resolution=res,
                                origin=(float(o.position.x), float(o.position.y), yaw))
 
@@ -72,7 +73,7 @@ class GoalPlanner:
         self.grid: global_planner.GridMap | None = None
 
     def set_map(self, msg) -> None:
-        frame, m = occupancy_map(msg)
+        frame, m = occupancy_map(msg, self.core.cfg.map_frame)
         self.core.mapper.to_odom(frame, np.zeros((1, 2)))   # refuse now a frame we can never map
         self.grid = grid_of(m, self.core.cfg.profile.radius)
         self.map_frame, self.map = frame, m

@@ -19,6 +19,8 @@ def args_to_json(args) -> str:
 
 
 def run(args) -> int:
+    if args.namespace:   # the node's own namespace, read by rospy when it is imported (as ROS_NAMESPACE=bot1 rosrun)
+        os.environ["ROS_NAMESPACE"] = "/" + args.namespace
     if importlib.util.find_spec("rospy") is not None:  # already where it imports: run here
         from services.bridges.ros1 import node
         return node.run(args)

@@ -43,7 +43,7 @@ class MoveBaseServer:
         self.bridge, self.plan_sub = bridge, plan_sub
         self.current = None          # the goal handle followed
         self.since = None            # its goal's start on the bridge's clock: another start replaced it
-        self.frame = "odom"          # its goal's frame, for the feedback
+        self.frame = bridge.core.cfg.odom_frame   # its goal's frame, for the feedback
         self.plan_pub = rospy.Publisher(global_plan_topic, RosPath, queue_size=1, latch=True)
         self.server = actionlib.ActionServer(name, MoveBaseAction, self.on_goal, self.on_cancel, auto_start=False)
         self.lock = self.server.lock
@@ -68,7 +68,7 @@ class MoveBaseServer:
             b.cancel_goal()
             raise
         self._end_current("set_canceled", f"preempted by {why}")
-        self.since, self.frame = b.core.tracker.since, m.header.frame_id or "odom"
+        self.since, self.frame = b.core.tracker.since, m.header.frame_id or b.core.cfg.odom_frame
         if own and b.core.plan is not None:
             frame, pts, _ = b.core.plan
             h = Header(stamp=rospy.Time.now(), frame_id=frame)

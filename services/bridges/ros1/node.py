@@ -2,7 +2,8 @@
 
 ROS -> rlnav: ``/scan`` (sensor_msgs/LaserScan), ``/odom`` (nav_msgs/Odometry), the global plan
 (nav_msgs/Path) and ``/move_base_simple/goal`` (geometry_msgs/PoseStamped); ``/tf`` for ``map -> odom``,
-``/tf_static`` for where the laser sits on the base.
+``/tf_static`` for where the laser sits on the base. Every name is resolved in ``--namespace``
+(:func:`resolve_names`); the node itself is in it, so one bridge per robot runs on one master.
 rlnav -> ROS: ``cmd_vel`` (geometry_msgs/Twist) and the planner's goal status (std_msgs/String);
 for RViz, the planner's local plan (nav_msgs/Path) and what it sees and chose
 (visualization_msgs/MarkerArray). ``move_base``'s action: services/bridges/ros1/move_base.py.
@@ -46,6 +47,14 @@ from rlnav.log import log
 MARKER_LIFETIME_S = 1.0   # markers vanish when the planner stops sending what it sees
 PERIOD_S = 0.1            # the bridge's own loop: republishing, watchdog (the control period)
 RESTART_EXIT = 75         # never returned: the node re-executes itself instead
+
+
+def resolve_names(args) -> argparse.Namespace:
+    """``args`` with every topic and the action's name fully qualified in ``args.namespace``, as ROS
+    resolves a node's names (core.ros_name): rospy is given only absolute names."""
+    names = {k: core.ros_name(args.namespace, v) for k, v in vars(args).items()
+             if k.endswith("_topic") or k == "action_name"}
+    return argparse.Namespace(**{**vars(args), **names})
 
 
 class MasterWatch:
@@ -136,6 +145,7 @@ class Ros1Bridge(Bridge):
         obstacles the planner sees (its costmap's marks) and the command it chose."""
         with self.lock:
             scan, odom = self.core.scan, self.core.odom
+        # the planner's frame is the odometry's, which this bridge named (with its TF prefix)
         h = Header(stamp=rospy.Time.from_sec(d["stamp"]), frame_id=d["frame_id"])
         plan = d["plan"]
         yaws = [math.atan2(*(b - a)[::-1]) for a, b in zip(plan[:-1], plan[1:])] + [d["pose"][2]]
@@ -165,16 +175,18 @@ class Ros1Bridge(Bridge):
 
 
 def run(args) -> int:
+    args = resolve_names(args)
     stop = stop_on_signals()
     # Our own signal handlers: rospy's would end the process without a last zero command.
     rospy.init_node(args.node_name, anonymous=False, disable_signals=True)
     bus = Bus.from_args(args)      # waits for a router that is not up yet
     bridge = Ros1Bridge(args, bus)
     watch = MasterWatch(rospy.get_name())
-    rospy.loginfo(f"rlnav bridge ros1: robot={args.robot} master={rosgraph.get_master_uri()} "
+    rospy.loginfo(f"rlnav bridge ros1: robot={args.robot} node={rospy.get_name()} tf_prefix={args.tf_prefix or '-'} "
+                  f"master={rosgraph.get_master_uri()} "
                   f"scan={args.scan_topic} odom={args.odom_topic} plan={args.plan_topic} goal={args.goal_topic} "
                   f"cmd={args.cmd_topic} profile={args.profile}")
-    log.info(f"bridge ros1 up: robot={args.robot}")
+    log.info(f"bridge ros1 up: robot={args.robot} node={rospy.get_name()} tf_prefix={args.tf_prefix or '-'}")
     next_check = next_status = time.monotonic()
     restart = False
     try:

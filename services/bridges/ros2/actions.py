@@ -354,7 +354,7 @@ class Nav2Actions:
                     elif state == "failed":
                         b.cancel_goal()        # the planner must not drive on for a goal that has ended
                 if state == "replaced":
-                    self.end(g, ABORTED, f"preempted by a goal on {b.args.goal_topic}")
+                    self.end(g, ABORTED, f"preempted by a goal on {wire.full_name(b.args.namespace, b.args.goal_topic)}")
                 elif state == "reached":
                     self.end(g, SUCCEEDED, "goal reached")
                 elif state == "failed":

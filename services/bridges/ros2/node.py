@@ -2,11 +2,11 @@
 
 The robot reaches the Zenoh network through ``zenoh-bridge-ros2dds`` (DDS robots) or runs ``rmw_zenoh``
 itself; this process needs no ROS 2 installation. ROS -> rlnav: ``/scan``, ``/odom``, ``/plan``,
-``/goal_pose`` (Nav2's names), ``/tf`` for ``map -> odom`` and ``/tf_static`` for the laser's place on
-the base (live samples only: a bridge started after the robot's static broadcaster uses the profile's
-laser offset until it is published again), ``/map`` for the goals it plans; rlnav -> ROS: ``/cmd_vel``
-(Twist, or TwistStamped) and the goal's status on ``/rlnav/goal_status`` (std_msgs/String). Nav2's
-``FollowPath`` and ``NavigateToPose`` actions: actions.py. Unmappable samples are dropped and counted
+``/goal_pose`` (Nav2's names; under ``--namespace``, ``/bot1/scan`` ...), ``/tf`` for ``map -> odom``
+and ``/tf_static`` for the laser's place on the base (live samples only: a bridge started after the
+robot's static broadcaster uses the profile's laser offset until it is published again), ``/map`` for
+the goals it plans; rlnav -> ROS: ``/cmd_vel`` (Twist, or TwistStamped) and the goal's status on
+``/rlnav/goal_status`` (std_msgs/String). Nav2's ``FollowPath`` and ``NavigateToPose`` actions: actions.py. Unmappable samples are dropped and counted
 (``rlnav/<robot>/bridge/status``); Zenoh client sessions reconnect by themselves.
 """
 
@@ -121,7 +121,8 @@ class Ros2Bridge(Bridge):
             return twist
         now = time.time_ns()
         stamp = T["builtin_interfaces/msg/Time"](sec=now // 1_000_000_000, nanosec=now % 1_000_000_000)
-        return T[wire.TWIST_STAMPED](header=T["std_msgs/msg/Header"](stamp=stamp, frame_id="base_link"), twist=twist)
+        header = T["std_msgs/msg/Header"](stamp=stamp, frame_id=core.prefixed(self.args.tf_prefix, "base_link"))
+        return T[wire.TWIST_STAMPED](header=header, twist=twist)
 
     def send(self, v: float, w: float) -> None:
         self.put_ros(self.cmd_ep, self.twist_msg(v, w))
@@ -155,7 +156,7 @@ def run(args) -> int:
     ros = Bus(connect=args.ros_connect) if args.ros_connect else bus
     bridge = Ros2Bridge(args, bus, ros)
     log.info(f"bridge ros2 up: robot={args.robot} layout={args.layout} namespace={args.namespace or '-'} "
-             f"cmd={bridge.layout.key(bridge.cmd_ep)} ({bridge.cmd_type})")
+             f"tf_prefix={args.tf_prefix or '-'} cmd={bridge.layout.key(bridge.cmd_ep)} ({bridge.cmd_type})")
     next_status = time.monotonic()
     try:
         while not stop.is_set():

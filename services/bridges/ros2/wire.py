@@ -1,7 +1,7 @@
 """ROS 2 on Zenoh, without ROS 2: CDR with rosbags, and the two ways ROS 2 topics become Zenoh keys.
 
-- ``zenoh-bridge-ros2dds`` (the default): the key is the ROS name without its leading ``/`` (with the
-  bridge's namespace in front when it has one: ``bot1/scan``); the payload is the CDR bytes with their
+- ``zenoh-bridge-ros2dds`` (the default): the key is the ROS name without its leading ``/`` (a relative
+  name under the bridge's namespace when it has one: ``bot1/scan``); the payload is the CDR bytes with their
   4-byte encapsulation header; no attachment.
 - ``rmw_zenoh`` (ros2/rmw_zenoh ``docs/design.md``): the key is
   ``<domain>/<name>/<pkg>::msg::dds_::<Type>_/<RIHS01 type hash>``; every sample carries a 33-byte
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 from rosbags.typesys import Stores, get_typestore
 
-from services.bridges.core import ROS2_LAYOUTS
+from services.bridges.core import ROS2_LAYOUTS, ros_name
 from services.bridges.ros2 import nav2_types
 
 LAYOUTS = ROS2_LAYOUTS
@@ -43,10 +43,8 @@ class WireError(ValueError):
 
 
 def full_name(namespace: str, topic: str) -> str:
-    """``/scan`` with namespace ``bot1`` -> ``/bot1/scan`` (the namespace prefixes every topic)."""
-    ns = namespace.strip("/")
-    t = "/" + topic.strip("/")
-    return f"/{ns}{t}" if ns else t
+    """``scan`` with namespace ``bot1`` -> ``/bot1/scan``; ``/map`` stays ``/map`` (ROS's resolution)."""
+    return ros_name(namespace, topic)
 
 
 def dds_type(typename: str) -> str:
@@ -87,7 +85,7 @@ class Codec:
 @dataclass
 class Endpoint:
     """One topic of the bridge on the ROS 2 side."""
-    topic: str                 # fully qualified ROS name, e.g. /scan
+    topic: str                 # fully qualified ROS name, e.g. /scan or /bot1/scan
     typename: str              # e.g. sensor_msgs/msg/LaserScan
     kind: str                  # "MP" (we publish), "MS" (we subscribe) or "SS" (we serve)
     entity_id: int = 0
