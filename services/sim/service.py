@@ -235,6 +235,7 @@ class SharedSim:
                 done.add(i)
         tick = Ticker(self.shared.robots[0].dt)
         while len(done) < len(self.nodes) and tick.wait(stop):
+            between = list(resume_at)       # those whose run ended on an earlier tick
             driving = [i for i in range(len(self.nodes)) if i not in resume_at and i not in done]
             for i in driving:
                 self.nodes[i].maybe_republish()
@@ -246,9 +247,9 @@ class SharedSim:
             for i, info in self.shared.step(moves).items():
                 if not self.nodes[i].stepped(info, t0[i]):
                     resume_at[i] = time.monotonic() + PAUSE_AFTER_OUTCOME_S
-            for i, at in list(resume_at.items()):
+            for i in between:
                 self.nodes[i].publish_state()
-                if time.monotonic() >= at and self.start_is_clear(i):
+                if time.monotonic() >= resume_at[i] and self.start_is_clear(i):
                     del resume_at[i]
                     if not self.nodes[i].next_run():
                         done.add(i)
