@@ -72,6 +72,20 @@ def test_a_walker_never_sweeps_over_the_start():
     check_walkers(parse_scenario(_corridor(0.3, walker)))
 
 
+def _hall(width: float) -> dict:
+    """A 6 m hall ``width`` m wide with a walker pacing 2 m of it lengthwise, down its middle."""
+    walls = [{"size": [6.0, 0.1, 1.0], "position": [3.0, sign * (width / 2 + 0.05)]} for sign in (-1, 1)]
+    walker = {"size": [0.4, 0.4, 1.0], "position": [[2.0, 4.0], 0.0], "motion": {"axis": "x", "range": [2.0, 4.0], "speed": 0.8}}
+    return {"name": "hall", "world": {"bounds": [[0.0, -1.0], [6.0, 1.0]], "walls": walls},
+            "robot": {"start": [0.5, 0.0, 0.0]}, "goals": [[5.5, 0.0]], "obstacles": [walker]}
+
+
+def test_a_walker_that_leaves_no_way_past_it_is_rejected():
+    with pytest.raises(Rejected, match="no way past it"):
+        check_walkers(parse_scenario(_hall(0.8)))        # 0.2 m beside it: the Burger needs 0.21
+    check_walkers(parse_scenario(_hall(1.1)))             # 0.35 m beside it
+
+
 def test_rejected_draws_are_counted_and_the_kept_world_passes():
     text, rejected = make_world("barn_mapped", 10)
     assert rejected == {"no way for the robot's footprint": 2}

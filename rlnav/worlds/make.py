@@ -3,7 +3,7 @@
 Each seed's world is the first of its draws (numpy's generator seeded with [seed, draw]) that passes
 the checks: the robot's disc finds a way from the start through every goal around everything that
 stands still (an inflated grid and A*, the global planner's), start and goals clear of obstacles, no
-walker sweeping over the start, and the scenario's global planner finding its path on the map. The
+walker sweeping over the start, none that leaves no way past it, and the scenario's global planner finding its path on the map. The
 draws that fail are counted, never written. Same family, seed and options: the same bytes.
 """
 
@@ -65,10 +65,11 @@ def still(sc: Scenario) -> list[Wall]:
     return sc.walls + [Wall(size=o.size, position=tuple(o.position)) for o in sc.obstacles if o.motion is None]
 
 
-def footprint_path(sc: Scenario) -> np.ndarray:
+def footprint_path(sc: Scenario, standing: list[Wall] = ()) -> np.ndarray:
     """The robot's way from the start through every goal around the walls and the boxes that stand
-    still (walkers move out of the way); raises Rejected with the reason where there is none."""
-    grid = GridMap(sc.bounds, still(sc), inflation=FOOTPRINT, resolution=RES)
+    still (walkers move out of the way), and ``standing`` too; raises Rejected with the reason where
+    there is none."""
+    grid = GridMap(sc.bounds, still(sc) + list(standing), inflation=FOOTPRINT, resolution=RES)
     points = [tuple(sc.start[:2])] + [tuple(g) for g in sc.goals]
     (x0, y0), (x1, y1) = sc.bounds
     for p in points:
@@ -81,20 +82,42 @@ def footprint_path(sc: Scenario) -> np.ndarray:
     return np.concatenate([legs[0]] + [leg[1:] for leg in legs[1:]])
 
 
+def _sweep(o) -> tuple[list[float], list[float]]:
+    """A walker's sweep as one box: its centre and size."""
+    ax = 0 if o.motion.axis == "x" else 1
+    lo, hi = o.motion.range
+    c, size = list(o.position), list(o.size[:2])
+    c[ax] = (lo + hi) / 2
+    size[ax] += hi - lo
+    return c, size
+
+
+def _at_end(o, end: float) -> Wall:
+    c = list(o.position)
+    c[0 if o.motion.axis == "x" else 1] = end
+    return Wall(size=o.size, position=tuple(c))
+
+
 def check_walkers(sc: Scenario) -> None:
-    """No walker's sweep comes near the robot's body at its start (it could not get out of the way)."""
+    """Each walker leaves the robot a way: its sweep stays clear of the robot's body at the start (it
+    could not get out of the way there), and with the walker standing at one end of its sweep the
+    footprint finds a way past it (a robot can wait for it to go there; a walker pacing a corridor too
+    narrow to pass it is never out of the way)."""
     x, y = sc.start[:2]
     for o in sc.obstacles:
         if o.motion is None:
             continue
-        ax = 0 if o.motion.axis == "x" else 1
-        lo, hi = o.motion.range
-        c = list(o.position)
-        c[ax] = (lo + hi) / 2
-        size = list(o.size[:2])
-        size[ax] += hi - lo
+        c, size = _sweep(o)
         if circle_box_distance(x, y, RADIUS, c[0], c[1], size[0], size[1]) < WALKER_CLEARANCE:
             raise Rejected("a walker's sweep over the start")
+        for end in o.motion.range:
+            try:
+                footprint_path(sc, [_at_end(o, end)])
+                break
+            except Rejected:
+                pass
+        else:
+            raise Rejected("a walker that leaves no way past it")
 
 
 class _Flow(dict):
