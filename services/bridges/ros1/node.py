@@ -51,9 +51,10 @@ RESTART_EXIT = 75         # never returned: the node re-executes itself instead
 
 def resolve_names(args) -> argparse.Namespace:
     """``args`` with every topic and the action's name fully qualified in ``args.namespace``, as ROS
-    resolves a node's names (core.ros_name): rospy is given only absolute names."""
+    resolves a node's names (core.ros_name). Without a namespace the action's name is left to rospy,
+    as it always was (a ROS_NAMESPACE in the environment moves it, and only it)."""
     names = {k: core.ros_name(args.namespace, v) for k, v in vars(args).items()
-             if k.endswith("_topic") or k == "action_name"}
+             if k.endswith("_topic") or (k == "action_name" and args.namespace)}
     return argparse.Namespace(**{**vars(args), **names})
 
 
