@@ -189,7 +189,10 @@ class Encoder:
             scale += [1.0 / c.max_path_distance, 1.0 / math.pi]
         scale += [1.0 / max(c.path_points * c.path_spacing, 1e-9)] * (2 * c.path_points)
         self.scale = np.asarray(scale, dtype=np.float32)
-        self._sector_cache: tuple | None = None
+        self._geometry: tuple | None = None
+        self._cos_sector = np.cos(2.0 * math.pi / c.sectors * np.arange(c.sectors))   # of each sector's bearing
+        # arc lengths past the closest point: the lookahead point's, then the path points'
+        self._offsets = np.array([c.lookahead] + [c.path_spacing * k for k in range(1, c.path_points + 1)])
         self.plan = np.zeros((1, 2))
         self.goals: list = []
         self.goal_tolerance = 0.2
@@ -215,12 +218,16 @@ class Encoder:
             raise ValueError("empty plan")
         self.plan = p
         seg = p[1:] - p[:-1]
-        self._a = p[:-1]
-        self._ab = seg
-        self._L2 = np.einsum("ij,ij->i", seg, seg)
-        self._seglen = np.sqrt(self._L2)
-        self._L2_div = np.where(self._L2 > 0, self._L2, 1.0)      # a zero-length segment divides by 1
+        L2 = np.einsum("ij,ij->i", seg, seg)
+        self._seglen = np.sqrt(L2)
         self._cum = np.concatenate([[0.0], np.cumsum(self._seglen)])
+        # once per plan, not per step: the closest-point search's columns (contiguous), np.interp's
+        # tables, and each segment's start, direction and squared length for the one a step reads
+        self._ax, self._ay = p[:-1, 0].copy(), p[:-1, 1].copy()
+        self._bx, self._by = seg[:, 0].copy(), seg[:, 1].copy()
+        self._L2_div = np.where(L2 > 0, L2, 1.0)      # a zero-length segment divides by 1
+        self._px, self._py = p[:, 0].copy(), p[:, 1].copy()
+        self._segments = np.column_stack([self._ax, self._ay, self._bx, self._by, L2])
 
     @property
     def goal(self) -> tuple[float, float]:
@@ -228,83 +235,107 @@ class Encoder:
 
     def _closest(self, x: float, y: float) -> tuple[float, float, int]:
         """(distance to the path, arc length of the closest point, its segment): rlnav.geometry's
-        closest_point_on_path with the plan's segments computed once per plan, not per step (half the
-        time on the hot path). A one-point plan has segment -1."""
+        closest_point_on_path with the plan's segments computed once per plan, not per step, and the
+        arithmetic in place on contiguous columns (fewer, cheaper numpy calls; the same operations in
+        the same order, so the same numbers). A one-point plan has segment -1."""
         if len(self.plan) == 1:
             return math.hypot(x - self.plan[0, 0], y - self.plan[0, 1]), 0.0, -1
-        ap = np.array([x, y]) - self._a
-        t = np.clip(np.einsum("ij,ij->i", ap, self._ab) / self._L2_div, 0.0, 1.0)
-        off = ap - self._ab * t[:, None]
-        d2 = np.einsum("ij,ij->i", off, off)
-        i = int(np.argmin(d2))
-        return math.sqrt(d2[i]), float(self._cum[i] + t[i] * self._seglen[i]), i
+        px = x - self._ax
+        py = y - self._ay
+        t = px * self._bx
+        t += py * self._by
+        t /= self._L2_div
+        np.maximum(t, 0.0, out=t)
+        np.minimum(t, 1.0, out=t)
+        px -= self._bx * t
+        py -= self._by * t
+        px *= px
+        py *= py
+        px += py
+        i = int(px.argmin())
+        return math.sqrt(px[i]), float(self._cum[i] + t[i] * self._seglen[i]), i
 
     def _signed(self, x: float, y: float, yaw: float, d: float, i: int) -> tuple[float, float]:
         """(path_offset, path_heading) at segment ``i``: the side from the cross product with the
         segment's direction (the path's last direction for a zero-length segment or a one-point plan:
         heading 0 and the unsigned distance)."""
-        if i < 0 or self._L2[i] <= 0:
+        if i < 0:
             return d, 0.0
-        ax, ay = self._a[i]
-        bx, by = self._ab[i]
+        ax, ay, bx, by, L2 = self._segments[i].tolist()
+        if L2 <= 0:
+            return d, 0.0
         side = bx * (y - ay) - by * (x - ax)
         return (d if side >= 0 else -d), wrap_angle(yaw - math.atan2(by, bx))
 
-    def _ahead(self, x: float, y: float, yaw: float, s: float) -> np.ndarray:
-        """The path points past arc length ``s`` (see the module docstring), in the robot's frame."""
-        c = self.cfg
-        arc = np.minimum(s + c.path_spacing * np.arange(1, c.path_points + 1), self._cum[-1])
+    def _along(self, x: float, y: float, yaw: float, s: float) -> tuple[float, float, np.ndarray | None]:
+        """The lookahead point (world frame) and the path points past arc length ``s`` (see the module
+        docstring; robot frame), from one interpolation of the plan."""
+        n = self.cfg.path_points
         if len(self.plan) == 1:
-            px, py = np.full(len(arc), self.plan[0, 0]), np.full(len(arc), self.plan[0, 1])
-        else:
-            px, py = np.interp(arc, self._cum, self.plan[:, 0]), np.interp(arc, self._cum, self.plan[:, 1])
-        dx, dy = px - x, py - y
+            px, py = [float(self.plan[0, 0])] * (n + 1), [float(self.plan[0, 1])] * (n + 1)
+        elif n:
+            arc = s + self._offsets
+            arc[0] = max(arc[0], 0.0)
+            np.minimum(arc, self._cum[-1], out=arc)
+            px, py = np.interp(arc, self._cum, self._px).tolist(), np.interp(arc, self._cum, self._py).tolist()
+        else:       # the lookahead point alone: a scalar interpolation, no array around it
+            s = min(max(s + self.cfg.lookahead, 0.0), self._cum[-1])
+            px, py = [float(np.interp(s, self._cum, self._px))], [float(np.interp(s, self._cum, self._py))]
+        if not n:
+            return px[0], py[0], None
+        # a handful of points: Python floats (the same arithmetic as numpy's, without a call per operation)
         cy, sy = math.cos(yaw), math.sin(yaw)
-        return np.stack([cy * dx + sy * dy, -sy * dx + cy * dy], axis=1)
-
-    def _at(self, s: float) -> tuple[float, float]:
-        if len(self.plan) == 1:
-            return float(self.plan[0, 0]), float(self.plan[0, 1])
-        s = min(max(s, 0.0), self._cum[-1])
-        return float(np.interp(s, self._cum, self.plan[:, 0])), float(np.interp(s, self._cum, self.plan[:, 1]))
+        ahead = []
+        for k in range(1, n + 1):
+            dx, dy = px[k] - x, py[k] - y
+            ahead += (cy * dx + sy * dy, -sy * dx + cy * dy)
+        return px[0], py[0], np.array(ahead).reshape(n, 2)
 
     # ------------------------------------------------------------ scan
 
-    def _sectors(self, angle_min: float, angle_increment: float, n: int):
+    def _scan_tables(self, angle_min: float, angle_increment: float, n: int):
+        """(beam order by sector, each sector's first beam in that order, the sectors with a beam or
+        None when all have one) of one scan geometry, kept until the geometry changes."""
         key = (angle_min, angle_increment, n)
-        if self._sector_cache is None or self._sector_cache[0] != key:
+        if self._geometry is None or self._geometry[0] != key:
             k = sector_of(angle_min + angle_increment * np.arange(n), self.cfg.sectors)
             order = np.argsort(k, kind="stable")
             ks = k[order]
             present = np.unique(ks)
             starts = np.searchsorted(ks, present)
-            angles = 2.0 * math.pi / self.cfg.sectors * np.arange(self.cfg.sectors)
-            self._sector_cache = (key, order, present, starts, np.cos(angles))
-        return self._sector_cache[1:]
+            self._geometry = (key, order, starts, None if len(present) == self.cfg.sectors else present)
+        return self._geometry[1:]
 
     def sector_ranges(self, scan) -> np.ndarray:
         """Minimum clean range per sector (m, unquantised); a sector with no beam reads range_max."""
         rmax = self.cfg.range_max
         r = np.asarray(scan.ranges, dtype=np.float64)
-        r = np.where(np.isfinite(r) & (r < scan.range_max), np.maximum(r, 0.0), rmax)
-        r = np.minimum(r, rmax)
-        order, present, starts, _ = self._sectors(float(scan.angle_min), float(scan.angle_increment), len(r))
+        order, starts, present = self._scan_tables(float(scan.angle_min), float(scan.angle_increment), len(r))
+        valid = np.isfinite(r)
+        valid &= r < scan.range_max
+        r = np.where(valid, np.maximum(r, 0.0), rmax)
+        # clipped at range_max after the minimum, not before: the same numbers, one a sector
+        m = np.minimum.reduceat(r[order], starts)
+        np.minimum(m, rmax, out=m)
+        if present is None:
+            return m
         out = np.full(self.cfg.sectors, rmax)
-        out[present] = np.minimum.reduceat(r[order], starts)
+        out[present] = m
         return out
 
     # ------------------------------------------------------------ state
 
     def features(self, pose, scan) -> Features:
-        x, y, yaw = (float(v) for v in pose)
+        x, y, yaw = map(float, pose)
         c = self.cfg
         # advance through the goals as the robot reaches them (multi-goal runs)
-        while self.goal_index < len(self.goals) - 1 and \
-                math.hypot(x - self.goal[0], y - self.goal[1]) <= self.goal_tolerance:
+        goals = self.goals
+        while self.goal_index < len(goals) - 1 and \
+                math.hypot(x - goals[self.goal_index][0], y - goals[self.goal_index][1]) <= self.goal_tolerance:
             self.goal_index += 1
         d, s, i = self._closest(x, y)
         off, head = self._signed(x, y, yaw, d, i) if c.path_features else (0.0, 0.0)
-        lx, ly = self._at(s + c.lookahead)
+        lx, ly, ahead = self._along(x, y, yaw, s)
         if math.hypot(lx - x, ly - y) > 1e-9:
             angle = wrap_angle(math.atan2(ly - y, lx - x) - yaw)
         else:
@@ -313,23 +344,20 @@ class Encoder:
         gx, gy = self.goal
         gd = math.hypot(gx - x, gy - y)
         gb = wrap_angle(math.atan2(gy - y, gx - x) - yaw) if gd > 1e-9 else 0.0
-        return Features(angle=angle, path_distance=d, min_range=float(sec.min()), sector_min=sec,
+        return Features(angle=angle, path_distance=d, min_range=float(np.minimum.reduce(sec)), sector_min=sec,
                         goal_distance=gd, goal_bearing=gb, progress=s, path_length=float(self._cum[-1]),
-                        path_offset=off, path_heading=head,
-                        path_ahead=self._ahead(x, y, yaw, s) if c.path_points else None)
+                        path_offset=off, path_heading=head, path_ahead=ahead)
 
     def encode(self, pose, vel, scan, features: Features | None = None) -> np.ndarray:
         """The state vector (float32, physical units, quantised unless configured otherwise)."""
         f = features or self.features(pose, scan)
         c = self.cfg
         q = c.quantise
-        vals = [quantise_angle(f.angle, c.angle_resolution) if q else f.angle,
-                min(quantise_step(f.path_distance, c.distance_resolution) if q else f.path_distance,
-                    c.max_path_distance)]
-        sec = quantise_range(f.sector_min, c.bands, c.range_max) if q else f.sector_min
         out = np.empty(c.dim, dtype=np.float32)
-        out[0:2] = vals
-        out[2:2 + c.sectors] = sec
+        out[0] = quantise_angle(f.angle, c.angle_resolution) if q else f.angle
+        out[1] = min(quantise_step(f.path_distance, c.distance_resolution) if q else f.path_distance,
+                     c.max_path_distance)
+        out[2:2 + c.sectors] = quantise_range(f.sector_min, c.bands, c.range_max) if q else f.sector_min
         i = 2 + c.sectors
         if c.goal_features:
             gd = min(f.goal_distance, c.goal_distance_max)
@@ -337,17 +365,7 @@ class Encoder:
             out[i + 1] = quantise_angle(f.goal_bearing, c.angle_resolution) if q else f.goal_bearing
             i += 2
         if c.motion_features:
-            v = float(vel[0]) if vel is not None else 0.0
-            if self._prev_sector is None:
-                m = np.zeros(c.sectors)
-            else:
-                _, _, _, cosk = self._sectors(float(scan.angle_min), float(scan.angle_increment), len(scan.ranges))
-                m = (f.sector_min - self._prev_sector) / self.dt + v * cosk
-                # a sector at range_max (nothing seen) now or before carries no motion information
-                m = np.where((f.sector_min >= c.range_max) | (self._prev_sector >= c.range_max), 0.0, m)
-            m = np.clip(m, -c.motion_max, c.motion_max)
-            out[i:i + c.sectors] = np.round(m / c.motion_resolution) * c.motion_resolution if q else m
-            self._prev_sector = f.sector_min.copy()
+            out[i:i + c.sectors] = self._motion(f.sector_min, vel)
             i += c.sectors
         if c.path_features:
             off = max(-c.max_path_distance, min(c.max_path_distance, f.path_offset))
@@ -358,6 +376,23 @@ class Encoder:
             pts = f.path_ahead.reshape(-1)
             out[i:i + 2 * c.path_points] = np.round(pts / c.distance_resolution) * c.distance_resolution if q else pts
         return out
+
+    def _motion(self, sec: np.ndarray, vel) -> np.ndarray:
+        """The motion features of this step's sector minima (see the module docstring)."""
+        c = self.cfg
+        v = float(vel[0]) if vel is not None else 0.0
+        blank = sec >= c.range_max
+        if self._prev_sector is None:
+            m = np.zeros(c.sectors)
+        else:
+            m = sec - self._prev_sector
+            m /= self.dt
+            m += v * self._cos_sector
+            # a sector at range_max (nothing seen) now or before carries no motion information
+            m[blank | self._prev_blank] = 0.0
+        np.clip(m, -c.motion_max, c.motion_max, out=m)
+        self._prev_sector, self._prev_blank = sec.copy(), blank
+        return np.round(m / c.motion_resolution) * c.motion_resolution if c.quantise else m
 
     def key(self, state: np.ndarray) -> bytes:
         """The integer bin indices of a quantised state, as bytes: the Q-table's key."""

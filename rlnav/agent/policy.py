@@ -84,7 +84,8 @@ class LearnedPolicy:
         self.encoder = Encoder(model.encoding, dt=model.dt)
         self._install(model)
         self.actions = model.actions.scaled(self.profile)
-        self.last: dict = {}
+        self._commands = [(float(v), float(w)) for v, w in self.actions]
+        self._last: tuple | None = None
         self._checked: tuple | None = None
 
     def _install(self, model: ModelFile) -> None:
@@ -122,16 +123,22 @@ class LearnedPolicy:
         self._check_scan(scan)
         state = self.encoder.encode(pose, vel, scan)
         a, q, known = self.act(state)
-        self.last = {"state": state.tolist(), "q": None if q is None else q.tolist(), "action": a,
-                     "known_state": known}
-        v, w = self.actions[a]
-        return float(v), float(w)
+        self._last = (state, q, a, known)
+        return self._commands[a]
+
+    @property
+    def last(self) -> dict:
+        """The last decision (see the module docstring), made into lists when asked for, not each step."""
+        if self._last is None:
+            return {}
+        state, q, a, known = self._last
+        return {"state": state.tolist(), "q": None if q is None else q.tolist(), "action": a, "known_state": known}
 
     def act(self, state: np.ndarray) -> tuple[int, np.ndarray | None, bool]:
         """Greedy action of an encoded state: (index, Q-values, state known)."""
         if self._q is not None:
             q = self._q(state)
-            return int(np.argmax(q)), q, True
+            return int(q.argmax()), q, True
         key = self.encoder.key(state)
         i = self._table.get(key)
         known = i is not None
