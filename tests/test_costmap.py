@@ -150,6 +150,35 @@ def test_a_replan_stays_inside_the_maps_bounds():
                 "plan": w.plan.tolist(), "goals": [[3.5, 0.0]], "bounds": bad}))
 
 
+def test_a_replan_keeps_off_the_maps_walls_beyond_the_lidar():
+    """A mapped wall 5 m on (beyond the lidar's 3.5 m) leaves a gap at its top end: a replan round an
+    unmapped box near the robot goes through that gap with the run's walls, and through the wall (the
+    lidar has not seen it) without them."""
+    wall = {"size": [0.2, 4.0, 1.0], "position": [5.0, -1.0]}        # y from -3 to 1; open above
+    w = World(parse_scenario({
+        "name": "static", "world": {"bounds": [[-3.0, -3.0], [9.0, 3.0]], "walls": [wall]},
+        "robot": {"start": [0.0, 0.0, 0.0]}, "goals": [[7.0, 0.0]], "obstacles": BOX, "runs": 1}), PROFILE)
+    w.reset(0)
+    extra = {"plan": w.plan.tolist(), "goals": [[7.0, 0.0]], "bounds": [[-3.0, -3.0], [9.0, 3.0]]}
+
+    def crossing(walls):
+        g = GoalHandler(PlannerCore("dwa", PROFILE), replan=True)
+        g.start_run(RunStart.of(Episode("start", "robot0", 1, 0, "static", 0.0,
+                                        extra={**extra, **({"walls": walls} if walls else {})})), lockstep=False)
+        g.maybe_replan(0.0, (w.x, w.y, w.yaw), w.scan())
+        plan = g.core.plan
+        assert not np.array_equal(plan, w.plan)                         # the box blocked the map's plan
+        k = np.argmax(plan[:, 0] >= 5.0)
+        return np.interp(5.0, plan[k - 1:k + 1, 0], plan[k - 1:k + 1, 1])
+
+    assert crossing([wall]) >= 1.0 + PROFILE.radius - 0.05
+    assert crossing(None) < 1.0
+    for bad in ("walls", [{"size": [0.0, 1.0], "position": [0.0, 0.0]}], [{"size": [1.0, 1.0], "position": [0.0]}],
+                [{"size": [1.0, 1.0], "position": [0.0, float("inf")]}], [{"size": [1.0, 1.0], "position": [0.0, 0.0], "yaw": "n"}]):
+        with pytest.raises(ValueError, match="walls"):
+            RunStart.of(Episode("start", "robot0", 1, 0, "static", 0.0, extra={**extra, "walls": bad}))
+
+
 def test_replanning_off_keeps_the_plan():
     w, g = handler(BOX, [3.5, 0.0], replan=False)
     plan = g.core.plan

@@ -6,6 +6,10 @@ beams pass through (raytracing, so a walker who has moved on stops blocking), th
 returns fall in; a beam with no return clears up to ``raytrace_range``. :meth:`Costmap.lethal` is the
 marks inflated by the robot's radius: a cell there is one the robot's centre cannot take.
 Everything is on the scan's own numbers, so the same scans give the same map.
+
+A replan searches the costmap over the map's static layer (:class:`StaticLayer`: its walls, inflated
+alike), as Nav2's global costmap puts its obstacle layer over the map's: without it, space the lidar has
+not seen is free, and a replan in a building runs through the walls beyond the window.
 """
 
 from __future__ import annotations
@@ -104,19 +108,45 @@ class Costmap:
         return bool(self.lethal(self._blocking_disk)[i, j].any()) if len(i) else False
 
 
-def plan_on_costmap(costmap: Costmap, start, goals, bounds=None) -> np.ndarray:
-    """A global plan from ``start`` through ``goals`` on the costmap's lethal cells (unknown space, outside
-    its window, is free, as Nav2's with ``track_unknown_space: false``) and, given the map's ``bounds``
-    ((x0, y0), (x1, y1)), inside them, as a global costmap the size of the map keeps it (else a path
-    round the clutter can leave the map); NoPathError if there is none."""
+class StaticLayer:
+    """The map's walls on the costmap's cells (whole multiples of its resolution), inflated by its
+    inflation: what a replan keeps off beyond what the lidar has marked."""
+
+    def __init__(self, walls, costmap: Costmap, bounds=None):
+        res = costmap.res
+        if bounds is None:
+            corners = np.array([[w.position[0] + sx * w.size[0] / 2, w.position[1] + sy * w.size[1] / 2]
+                                for w in walls for sx in (-1, 1) for sy in (-1, 1)]).reshape(-1, 2)
+            bounds = (tuple(corners.min(axis=0)), tuple(corners.max(axis=0)))
+        (x0, y0), (x1, y1) = bounds
+        pad = costmap.inflation + res
+        lo = np.floor((np.array([x0, y0]) - pad) / res) * res
+        hi = np.ceil((np.array([x1, y1]) + pad) / res) * res
+        grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), list(walls), costmap.inflation, resolution=res)
+        self.origin, self.occ = grid.origin, grid.occ
+
+
+def plan_on_costmap(costmap: Costmap, start, goals, bounds=None, static: StaticLayer | None = None) -> np.ndarray:
+    """A global plan from ``start`` through ``goals`` on the costmap's lethal cells and the ``static``
+    layer's (other unknown space is free, as Nav2's with ``track_unknown_space: false``) and, given the
+    map's ``bounds`` ((x0, y0), (x1, y1)), inside them, as a global costmap the size of the map keeps it
+    (else a path round the clutter can leave the map); NoPathError if there is none."""
     pts = np.vstack([np.asarray(start[:2], float), np.asarray(goals, float).reshape(-1, 2)])
     res, o = costmap.res, costmap.origin
-    lo = np.minimum(pts.min(axis=0), o) - 1.0
-    hi = np.maximum(pts.max(axis=0), o + costmap.n * res) + 1.0
-    lo = np.floor(lo / res) * res                      # the grid's cells are the costmap's
+    lo = np.minimum(pts.min(axis=0), o)
+    hi = np.maximum(pts.max(axis=0), o + costmap.n * res)
+    if static is not None:
+        lo = np.minimum(lo, static.origin)
+        hi = np.maximum(hi, static.origin + np.array(static.occ.shape) * res)
+    lo = np.floor((lo - 1.0) / res) * res              # the grid's cells are the costmap's
+    hi = hi + 1.0
     grid = global_planner.GridMap(((lo[0], lo[1]), (hi[0], hi[1])), [], 0.0, resolution=res)
     i0, j0 = np.rint((o - lo) / res).astype(int)
     grid.occ[i0:i0 + costmap.n, j0:j0 + costmap.n] = costmap.lethal()
+    if static is not None:
+        si, sj = np.rint((static.origin - lo) / res).astype(int)
+        n, m = static.occ.shape
+        grid.occ[si:si + n, sj:sj + m] |= static.occ
     if bounds is not None:
         (bx0, by0), (bx1, by1) = bounds
         x = lo[0] + (np.arange(grid.nx) + 0.5) * res
@@ -148,7 +178,13 @@ class Replanner:
         self._pool = None
         self._job = None                          # background: the search under way
         self.bounds = None                        # the map's extent, where the run gives one
+        self.static: StaticLayer | None = None    # the map's walls, where the run gives them
         self.reset()
+
+    def set_map(self, bounds, walls=None) -> None:
+        """The run's map: its extent (replans stay inside it) and its walls (replans keep off them)."""
+        self.bounds = bounds
+        self.static = StaticLayer(walls, self.costmap, bounds) if walls else None
 
     def reset(self) -> None:
         self.costmap.reset()
@@ -160,13 +196,14 @@ class Replanner:
     def _search(self, pose, goals):
         """A plan (or the NoPathError) for ``pose`` and ``goals`` now; None while it runs in the background."""
         if not self.background:
-            return _search_or_error(self.costmap, pose, goals, self.bounds)
+            return _search_or_error(self.costmap, pose, goals, self.bounds, self.static)
         if self._pool is None:
             import concurrent.futures
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="replan")
         snapshot = Costmap.__new__(Costmap)
         snapshot.__dict__.update(self.costmap.__dict__, marks=self.costmap.marks.copy())
-        self._job = (self._pool.submit(_search_or_error, snapshot, tuple(pose), list(goals), self.bounds), list(goals))
+        self._job = (self._pool.submit(_search_or_error, snapshot, tuple(pose), list(goals), self.bounds, self.static),
+                     list(goals))
         return None
 
     def _outcome(self, now: float, goals, result) -> np.ndarray | None:
@@ -207,8 +244,8 @@ class Replanner:
         return None if result is None else self._outcome(now, goals, result)
 
 
-def _search_or_error(costmap: Costmap, pose, goals, bounds):
+def _search_or_error(costmap: Costmap, pose, goals, bounds, static):
     try:
-        return plan_on_costmap(costmap, pose, goals, bounds)
+        return plan_on_costmap(costmap, pose, goals, bounds, static)
     except global_planner.NoPathError as e:
         return e

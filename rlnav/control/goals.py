@@ -15,9 +15,9 @@ here one :class:`GoalHandler` takes what arrives on the bus and sets the core's 
 - **Replanning** (as move_base and Nav2 replan, for every plugin): each state's scan is marked in a
   rolling :class:`~rlnav.control.costmap.Costmap`; every ``replan_period`` seconds on the clock of the
   states (the sim's in lockstep, so a run replans the same every time), if the followed plan runs
-  through a lethal cell, A* plans again from the robot through the goals left, on the costmap alone:
-  the planner holds no static map (the sim sends the plan it made on its walls, not the walls), and
-  the lidar sees walls as it sees clutter. A plan that stays clear is kept, so the path does not flip
+  through a lethal cell, A* plans again from the robot through the goals left, on the costmap over
+  the map's walls where the run's start gives them (the static layer: beyond the lidar's window a
+  building's walls still stand). A plan that stays clear is kept, so the path does not flip
   between the two sides of an obstacle at each replan. Replans failing for :data:`rlnav.control.costmap.NO_PLAN_AFTER_S`
   in a row set :attr:`GoalHandler.no_plan`: the goals cannot be reached.
 """
@@ -34,8 +34,10 @@ from rlnav.control.core import PlannerCore
 from rlnav.control.costmap import Costmap, Replanner
 from rlnav.geometry import closest_point_on_path
 from rlnav.messages import MAX_PATH_POSES, Episode, Scan
+from rlnav.scenario import Wall
 
 MAX_GOAL_DISTANCE_M = 1000.0  # a local planner's plan, not a road trip
+MAX_WALLS = 20_000            # a run start's map: a building's walls merged into boxes
 
 
 def _points(v, what: str, limit: int) -> list[tuple[float, float]]:
@@ -50,6 +52,22 @@ def _points(v, what: str, limit: int) -> list[tuple[float, float]]:
     return out
 
 
+def _walls(v) -> list[Wall]:
+    """A run start's ``walls``: [{size: [sx, sy, ...], position: [x, y, ...], yaw}], finite, sizes > 0."""
+    if not isinstance(v, list) or len(v) > MAX_WALLS:
+        raise ValueError(f"a run start's walls are a list of at most {MAX_WALLS} {{size, position, yaw}}")
+    num = lambda c: isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+    out = []
+    for w in v:
+        size, pos = (w.get("size"), w.get("position")) if isinstance(w, dict) else (None, None)
+        yaw = w.get("yaw", 0.0) if isinstance(w, dict) else None
+        if not (isinstance(size, list) and len(size) >= 2 and all(num(c) for c in size) and size[0] > 0 and size[1] > 0
+                and isinstance(pos, list) and len(pos) >= 2 and all(num(c) for c in pos) and num(yaw)):
+            raise ValueError(f"a run start's walls hold {w!r}, not {{size: [sx, sy], position: [x, y], yaw}}")
+        out.append(Wall(size=(float(size[0]), float(size[1]), 1.0), position=(float(pos[0]), float(pos[1])), yaw=float(yaw)))
+    return out
+
+
 @dataclass
 class RunStart:
     """What a planner needs of a run before it answers the run's first state."""
@@ -58,10 +76,11 @@ class RunStart:
     plan: np.ndarray              # (N, 2)
     goals: list[tuple[float, float]]
     bounds: tuple | None = None   # the map's extent ((x0, y0), (x1, y1)), where the sender has one
+    walls: list[Wall] | None = None   # the map's walls, where the sender has them
 
     @classmethod
     def of(cls, e: Episode) -> "RunStart":
-        """From a ``start`` episode event; ValueError when its plan, goals or bounds are malformed."""
+        """From a ``start`` episode event; ValueError when its plan, goals, bounds or walls are malformed."""
         bounds = e.extra.get("bounds")
         if bounds is not None:
             b = _points(bounds, "bounds", 2)
@@ -69,7 +88,8 @@ class RunStart:
                 raise ValueError(f"a run start's bounds {bounds!r} are not [[x0, y0], [x1, y1]] with x0 < x1, y0 < y1")
             bounds = (b[0], b[1])
         return cls(e.run, e.stamp, np.asarray(_points(e.extra.get("plan"), "plan", MAX_PATH_POSES), dtype=float),
-                   _points(e.extra.get("goals"), "goals", 1000), bounds)
+                   _points(e.extra.get("goals"), "goals", 1000), bounds,
+                   None if e.extra.get("walls") is None else _walls(e.extra["walls"]))
 
 
 class GoalHandler:
@@ -109,7 +129,7 @@ class GoalHandler:
     def _enter(self, start: RunStart) -> None:
         self.run = start
         self._follow(start.plan, start.goals)
-        self.replanner.bounds = start.bounds
+        self.replanner.set_map(start.bounds, start.walls)
 
     def _follow(self, plan: np.ndarray, goals) -> None:
         self.followed, self.goal = plan, None

@@ -215,7 +215,7 @@ class NavCore:
         self.encoder.reset(w.plan, w.goals, self.scenario.goal_tolerance)
         if self.replanner is not None:
             self.replanner.reset()
-            self.replanner.bounds = self.scenario.bounds      # as the sim's run start gives them
+            self.replanner.set_map(self.scenario.bounds, self.scenario.walls)   # as the sim's run start gives them
         obs, f = self._observe()
         self._progress = self._best = f.progress
         self._best_t = 0.0

@@ -9,6 +9,10 @@ client that joins late, or lost a sample, asks rather than waits.
 In lockstep only a command for the latest state advances the world, one period: a command that says
 which state it answers (``header.stamp``) and names another is ignored and counted, so no answer can
 be taken twice or for the wrong state, however late it comes.
+
+``--robots robot0,robot1,...`` hosts several robots in one world (``SharedSim``), each on its own keys
+as above, each an obstacle in the others' lidar; in lockstep the world steps once every robot has
+answered its latest state.
 """
 
 from __future__ import annotations
@@ -115,7 +119,9 @@ class SimNode:
         self.recorder = RunRecorder(self.world)
         # everything a planner needs to answer the run's states: they say which run they belong to
         self.episode("start", goals=[list(g) for g in self.world.goals], start=list(self.world.setup.start),
-                     plan=self.world.plan.tolist(), bounds=[list(b) for b in self.world.scenario.bounds])
+                     plan=self.world.plan.tolist(), bounds=[list(b) for b in self.world.scenario.bounds],
+                     walls=[{"size": list(w.size[:2]), "position": list(w.position[:2]), "yaw": w.yaw}
+                            for w in self.world.scenario.walls])
         self.publish_plan_goal()
         self.publish_state()
         return True
@@ -217,10 +223,17 @@ class SimNode:
 
 class SharedSim:
     """Several robots in one world (rlnav/sim/shared.py), each a SimNode of its own on its own keys,
-    stepped together in real time: each period every robot whose run goes on moves under its latest
-    command, then each publishes its state. A robot whose run has ended stands still for a second,
-    publishing, as one robot's sim does, then starts its next run once no other robot stands on its
-    start; it keeps its own run count, seeds and outcomes."""
+    each with its own run count, seeds and outcomes, stepped together.
+
+    Real time: each period every robot whose run goes on moves under its latest command, then each
+    publishes its state. A robot whose run has ended stands still for a second, publishing, as one
+    robot's sim does, then starts its next run once no other robot stands on its start.
+
+    Lockstep: the world steps one period once every robot whose run goes on has answered its latest
+    state (the first answer counts; a later one, or one for another state, is ignored and counted), then
+    each publishes its next state. A robot whose run has ended starts its next run on that step, as one
+    robot's sim does, unless another robot stands on its start: it then stands where it stopped, waited
+    for by no one, until a later step clears its start."""
 
     def __init__(self, bus: Bus, shared: SharedWorld, robots: list[str], base_seed: int, runs: int | None):
         self.shared = shared
@@ -253,6 +266,57 @@ class SharedSim:
                     del resume_at[i]
                     if not self.nodes[i].next_run():
                         done.add(i)
+
+    def run_lockstep(self, stop) -> None:
+        boxes = [n.bus.inbox(n.keys.cmd_vel, maxsize=1024, keep_latest=False) for n in self.nodes]
+        answers: dict[int, Twist] = {}
+        between: set[int] = set()            # run ended, start taken: no one waits for them
+        done = set()
+        for i, n in enumerate(self.nodes):
+            n.lockstep = True
+            if not n.next_run():
+                done.add(i)
+        while not stop.is_set():
+            driving = [i for i in range(len(self.nodes)) if i not in between and i not in done]
+            if not driving:                  # nothing moves, so no start is cleared any more
+                if between:
+                    log.warning(f"sim: {', '.join(self.nodes[i].robot for i in sorted(between))}: start taken for good")
+                return
+            for i in driving:
+                self.nodes[i].maybe_republish()
+                self.nodes[i].apply_goal_requests()
+            unanswered = [i for i in driving if i not in answers]
+            if unanswered:
+                # wait on one robot that has not answered, then take what every robot sent
+                first = boxes[unanswered[0]].get(timeout=0.05)
+                for i in driving:
+                    self.take_answers(i, ([first] if first and i == unanswered[0] else []) + boxes[i].drain(), answers)
+                continue
+            t0 = {i: self.nodes[i].world.t for i in driving}
+            moves = {i: (answers[i].v, answers[i].w) for i in driving}
+            answers.clear()
+            ended = [i for i, info in self.shared.step(moves).items() if not self.nodes[i].stepped(info, t0[i])]
+            for i in sorted(between | set(ended)):
+                if self.start_is_clear(i):
+                    between.discard(i)
+                    if not self.nodes[i].next_run():
+                        done.add(i)
+                else:
+                    between.add(i)
+
+    def take_answers(self, i: int, items: list, answers: dict[int, Twist]) -> None:
+        """Robot ``i``'s first command for its latest state, into ``answers``; the others counted."""
+        n = self.nodes[i]
+        for key, payload in items:
+            try:
+                cmd = msg.decode_twist(payload)
+            except msg.DecodeError as e:
+                n.bus.count_drop(key, e)
+                continue
+            if i in answers or not n.answers_latest(cmd):
+                n.ignored_cmds += 1
+            else:
+                answers[i] = cmd
 
     def start_is_clear(self, i: int) -> bool:
         """Whether robot ``i``'s next run may start: no other robot stands on its start."""
@@ -326,9 +390,7 @@ def lidar_from_args(args) -> LidarConfig:
 
 
 def shared_world_from_args(args) -> SharedWorld:
-    """The one world of ``--robots``: a scenario with a place for each robot; real time only."""
-    if args.lockstep:
-        raise ScenarioError("--robots: a shared world runs in real time only (lockstep drives one robot)")
+    """The one world of ``--robots``: a scenario with a place for each robot."""
     if "," in args.scenario:
         raise ScenarioError("--robots: a shared world is one scenario, not a list")
     return SharedWorld(load_scenario(args.scenario), len(args.robots), get_profile(args.profile), lidar_from_args(args),
@@ -351,7 +413,7 @@ def add_arguments(p) -> None:
     p.add_argument("--runs", type=int, default=None, help="stop after this many runs (default: forever)")
     p.add_argument("--robots", type=robot_list, default=None, metavar="NAMES",
                    help="several robots in one world, a comma list (robot0,robot1): the i-th takes the "
-                        "scenario's i-th place in its 'robots' section (real time only; --robot is not used)")
+                        "scenario's i-th place in its 'robots' section (--robot is not used)")
 
 
 def run(args) -> int:
@@ -382,7 +444,8 @@ def run_shared(args) -> int:
     stop = stop_on_signals()
     with Bus.from_args(args) as bus:
         sim = SharedSim(bus, shared, args.robots, args.seed, args.runs)
-        log.info(f"sim {args.scenario} robots={','.join(args.robots)} in one world, real-time period={args.period}s")
-        sim.run_realtime(stop)
+        log.info(f"sim {args.scenario} robots={','.join(args.robots)} in one world, "
+                 f"{'lockstep' if args.lockstep else 'real-time'} period={args.period}s")
+        (sim.run_lockstep if args.lockstep else sim.run_realtime)(stop)
     shared.close()
     return 0
