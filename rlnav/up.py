@@ -11,7 +11,7 @@ them all.
 
 ``--world FILE`` puts them all in one world instead: one sim process hosts robot0 .. robot<N-1> in
 that scenario (its ``robots`` section gives each its start and goals; docs/scenarios.md), each an
-obstacle in the others' lidar, in real time; each robot keeps its own planner process.
+obstacle in the others' lidar; each robot keeps its own planner process.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def add_arguments(p) -> None:
     p.add_argument("--robots", default="1", metavar="N", help="simulated robots robot0..robot<N-1> (default 1)")
     p.add_argument("--world", default=None, metavar="SCENARIO",
                    help="all the robots in this one world (a scenario with a 'robots' section, such as "
-                        "scenarios/warehouse.yaml), in one sim, in real time; in place of --scenarios")
+                        "scenarios/warehouse.yaml), in one sim; in place of --scenarios")
 
 
 def robot_count(text: str) -> int:
@@ -77,7 +77,8 @@ def robot_children(args, conn: list[str], model: str | None, n: int) -> list[tup
     planner = args.planner or args.agent
     out = []
     if args.world:
-        out.append(("sim", ["sim", "--scenario", args.world, "--robots", ",".join(robot_names(n)), *conn]))
+        sim = ["sim", "--scenario", args.world, "--robots", ",".join(robot_names(n)), *conn]
+        out.append(("sim", sim + ["--lockstep"] if args.lockstep_robot else sim))
     for i, robot in enumerate(robot_names(n)):
         if not args.world:
             k = i % len(scenarios)
@@ -96,11 +97,9 @@ def robot_children(args, conn: list[str], model: str | None, n: int) -> list[tup
     return out
 
 
-def check_world(path: str, n: int, lockstep: bool) -> None:
-    """``--world``: ValueError with the one line to print unless the file holds ``n`` robots in real time
-    (checked here, so that a bad file is one line, not a sim restarted over and over)."""
-    if lockstep:
-        raise ValueError("--world runs in real time only: a shared world has no lockstep (--lockstep-robot)")
+def check_world(path: str, n: int) -> None:
+    """``--world``: ValueError with the one line to print unless the file holds ``n`` robots (checked
+    here, so that a bad file is one line, not a sim restarted over and over)."""
     load_scenario(path).check_places(n)
 
 
@@ -112,7 +111,7 @@ def run(args) -> int:
     try:
         n = robot_count(args.robots)
         if args.world:
-            check_world(args.world, n, args.lockstep_robot)
+            check_world(args.world, n)
     except ValueError as e:
         print(f"rlnav up: {e}", file=sys.stderr)
         return 2

@@ -8,12 +8,16 @@ from __future__ import annotations
 import argparse
 import math
 import subprocess
+import time
 
 import numpy as np
 import pytest
 
-from conftest import REPO, RLNAV
+from conftest import REPO, RLNAV, free_port, wait_for, wait_port
 from rlnav import fleet, up
+from rlnav import messages as m
+from rlnav.bus import Bus
+from rlnav.protocol import RobotKeys
 from rlnav.scenario import ScenarioError, load_scenario, parse_scenario
 from rlnav.sim.shared import SharedWorld
 from rlnav.sim.world import COLLISION, World
@@ -130,19 +134,88 @@ def test_up_with_a_world_starts_one_sim_for_every_robot_and_a_planner_each():
     kids = up.robot_children(_up_args("--robots", "3", "--world", WAREHOUSE), [], None, 3)
     assert kids[0] == ("sim", ["sim", "--scenario", WAREHOUSE, "--robots", "robot0,robot1,robot2"])
     assert [name for name, _ in kids] == ["sim", "planner", "planner-robot1", "planner-robot2"]
+    kids = dict(up.robot_children(_up_args("--robots", "2", "--world", WAREHOUSE, "--lockstep-robot"), [], None, 2))
+    assert kids["sim"][-1] == "--lockstep" and kids["planner-robot1"][-1] == "--lockstep"
+
+
+def test_in_lockstep_the_world_steps_once_every_robot_has_answered_its_latest_state(router, procs):
+    robots = ["robot0", "robot1"]
+    keys = {r: RobotKeys(r) for r in robots}
+    with Bus(connect=[router]) as bus:
+        odoms = {r: bus.inbox(keys[r].odom, maxsize=64, keep_latest=False) for r in robots}
+        status = bus.inbox(keys["robot0"].sim_status, maxsize=4)
+        procs.start("sim", "--scenario", WAREHOUSE, "--robots", ",".join(robots), "--lockstep", "--connect", router)
+        first = {r: m.decode_odom(odoms[r].get(timeout=60)[1]) for r in robots}
+
+        def answer(robot, odom, v=0.5):
+            bus.put(keys[robot].cmd_vel, m.encode_twist(m.Twist(v, 0.0, stamp=odom.stamp)), reliable=True)
+
+        answer("robot0", first["robot0"])
+        answer("robot0", first["robot0"], v=-0.2)        # a second answer to the same state: ignored
+        time.sleep(1.0)
+        assert odoms["robot0"].drain() == [] and odoms["robot1"].drain() == []    # robot1 has not answered
+        answer("robot1", first["robot1"])
+        after = {r: m.decode_odom(odoms[r].get(timeout=30)[1]) for r in robots}    # a starved sim is slow
+        for r in robots:
+            assert after[r].stamp == pytest.approx(first[r].stamp + 0.1) and after[r].run == first[r].run
+        assert after["robot0"].x > first["robot0"].x                    # the first answer drove it
+        assert after["robot1"].x < first["robot1"].x                    # robot1 faces west
+        seen = []       # robot0's ignored_cmds, status by status
+
+        def ignored() -> list:
+            seen.extend(m.unpack(p).get("ignored_cmds") for _, p in status.drain())
+            return seen
+        assert wait_for(lambda: 1 in ignored(), timeout=15), seen
 
 
 @pytest.mark.parametrize("argv, error", [
     (["up", "--robots", "9", "--world", WAREHOUSE], "places for 8 robots"),
-    (["up", "--robots", "2", "--world", WAREHOUSE, "--lockstep-robot"], "real time only"),
     (["up", "--robots", "2", "--world", "scn1b"], "no 'robots' section"),
-    (["sim", "--scenario", WAREHOUSE, "--robots", "robot0,robot1", "--lockstep"], "real time only"),
+    (["sim", "--scenario", "scn1b", "--robots", "robot0,robot1"], "no 'robots' section"),
+    (["sim", "--scenario", f"{WAREHOUSE},scn1b", "--robots", "robot0,robot1"], "one scenario, not a list"),
 ])
 def test_a_shared_world_that_cannot_run_is_one_line_and_exit_2(argv, error, tmp_path):
     cmd = [*RLNAV, *argv, "--data", str(tmp_path)] if argv[0] == "up" else [*RLNAV, *argv]
     r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=60)
     lines = [ln for ln in r.stderr.splitlines() if ln and not ln.startswith("pybullet build time")]
     assert r.returncode == 2 and len(lines) == 1 and error in lines[0], r.stderr
+
+
+@pytest.mark.slow
+def test_two_robots_driven_in_lockstep_in_one_world_drive_the_same_twice(procs):
+    """Lockstep's point: the runs do not depend on the load or the order in which the answers come."""
+    robots = ["robot0", "robot1"]
+
+    def drive() -> dict:
+        port = free_port()
+        ep = f"tcp/127.0.0.1:{port}"
+        procs.start("router", "--listen", ep)
+        wait_port(port)
+        with Bus(connect=[ep]) as bus:
+            episodes = {r: bus.inbox(RobotKeys(r).episode, maxsize=64, keep_latest=False) for r in robots}
+            procs.start("sim", "--scenario", WAREHOUSE, "--robots", ",".join(robots), "--lockstep", "--runs", "1",
+                        "--connect", ep)
+            for r in robots:
+                procs.start("planner", "--planner", "dqn", "--robot", r, "--profile", "burger_sim",
+                            "--model", str(up.SHIPPED_MODEL), "--lockstep", "--connect", ep)
+            records: dict = {}
+
+            def take():
+                for r in robots:
+                    for _, payload in episodes[r].drain():
+                        e = m.decode_episode(payload)
+                        if e.event == "outcome":
+                            records[r] = e.extra["record"]
+                return len(records) == len(robots)
+            assert wait_for(take, timeout=240, step=0.5), records.keys()
+        procs.stop_all()
+        return records
+
+    first, second = drive(), drive()
+    for r in robots:
+        assert first[r]["trajectory"] == second[r]["trajectory"], r
+        assert first[r]["outcome"] == second[r]["outcome"]
+        assert len(first[r]["trajectory"]) > 50
 
 
 @pytest.mark.slow
