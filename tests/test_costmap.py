@@ -173,6 +173,12 @@ def test_a_replan_keeps_off_the_maps_walls_beyond_the_lidar():
 
     assert crossing([wall]) >= 1.0 + PROFILE.radius - 0.05
     assert crossing(None) < 1.0
+    # a bare goal (a click on the dashboard) is planned on the run's map too: round the wall's end
+    g = GoalHandler(PlannerCore("dwa", PROFILE), replan=True)
+    g.start_run(RunStart.of(Episode("start", "robot0", 1, 0, "static", 0.0, extra={**extra, "walls": [wall]})), lockstep=False)
+    g.take_goal((7.0, -2.0), 1.0, (0.0, 0.0))
+    k = np.argmax(g.core.plan[:, 0] >= 5.0)
+    assert np.allclose(g.core.plan[-1], (7.0, -2.0)) and g.core.plan[k, 1] >= 1.0
     for bad in ("walls", [{"size": [0.0, 1.0], "position": [0.0, 0.0]}], [{"size": [1.0, 1.0], "position": [0.0]}],
                 [{"size": [1.0, 1.0], "position": [0.0, float("inf")]}], [{"size": [1.0, 1.0], "position": [0.0, 0.0], "yaw": "n"}]):
         with pytest.raises(ValueError, match="walls"):

@@ -10,8 +10,9 @@ here one :class:`GoalHandler` takes what arrives on the bus and sets the core's 
 - **Plans** (the sim's, or a robot's global planner): taken, unless it is the one followed (plans are
   republished at 1 Hz) or older than the current run's start.
 - **Goals**: one the core already steers for changes nothing; one on the followed plan says which of
-  its goals is next; any other is a bare goal, planned for from the robot's position (straight: the
-  planner holds no map), refused beyond :data:`MAX_GOAL_DISTANCE_M`.
+  its goals is next; any other is a bare goal, planned for from the robot's position (navfn on the
+  run's map where its start gave walls and bounds, else straight), refused beyond
+  :data:`MAX_GOAL_DISTANCE_M`.
 - **Replanning** (as move_base and Nav2 replan, for every plugin): each state's scan is marked in a
   rolling :class:`~rlnav.control.costmap.Costmap`; every ``replan_period`` seconds on the clock of the
   states (the sim's in lockstep, so a run replans the same every time), if the followed plan runs
@@ -168,8 +169,13 @@ class GoalHandler:
             return                                 # planned once we know where we are
         if math.hypot(goal[0] - position[0], goal[1] - position[1]) > MAX_GOAL_DISTANCE_M:
             raise ValueError(f"goal ({goal[0]:.3g}, {goal[1]:.3g}) is more than {MAX_GOAL_DISTANCE_M:g} m away; ignored")
-        # The planner holds no map (walls are the sim's): on free space navfn's path is the straight one.
-        plan = global_planner.plan("straight", None, [], [tuple(position), goal], inflation=self.core.profile.radius)
+        # navfn on the run's map where its start gave one; else free space, where navfn's path is the straight one
+        run = self.run
+        points, radius = [tuple(position), goal], self.core.profile.radius
+        if run is not None and run.walls and run.bounds is not None:
+            plan = global_planner.plan("navfn", run.bounds, run.walls, points, inflation=radius)
+        else:
+            plan = global_planner.plan("straight", None, [], points, inflation=radius)
         self._follow(plan, [goal])
         self.goal = goal
 
