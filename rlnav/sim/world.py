@@ -156,6 +156,7 @@ class World:
         self.beam_angles = -math.pi + self.angle_increment * np.arange(n)
         self._cos, self._sin = np.cos(self.beam_angles), np.sin(self.beam_angles)
         self.setup: RunSetup | None = None
+        self._last_plan = None          # ((scenario, points, inflation), plan) of the last run
         self.casts = 0                  # ray batches actually cast (benchmarks report it)
         self.rng = np.random.default_rng(0)
 
@@ -242,11 +243,20 @@ class World:
         self.outcome: str | None = None
         self.odom_err = np.zeros(3)
         self._pending = [(0.0, 0.0)] * self.perturb.latency_steps
-        self.plan = global_planner.plan(self.scenario.global_planner, self.scenario.bounds,
-                                        self.scenario.walls, [(x, y)] + list(self.setup.goals),
-                                        inflation=self.profile.radius)
+        self.plan = self._plan_for([(x, y)] + list(self.setup.goals))
         self._place()
         self.clearance = self._clearance()
+
+    def _plan_for(self, points: list) -> np.ndarray:
+        """The global plan through ``points``; the last one is kept, so that runs from the same start to
+        the same goals (a shared world's, which restart while the others drive) do not plan again."""
+        key = (self.scenario, points, self.profile.radius)
+        last = self._last_plan
+        if last is None or last[0][0] is not key[0] or last[0][1:] != key[1:]:
+            plan = global_planner.plan(self.scenario.global_planner, self.scenario.bounds, self.scenario.walls,
+                                       points, inflation=self.profile.radius)
+            last = self._last_plan = (key, plan)
+        return last[1].copy()
 
     @property
     def goals(self) -> list[tuple[float, float]]:
