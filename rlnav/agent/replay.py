@@ -28,15 +28,23 @@ class Batch(NamedTuple):
     index: np.ndarray           # where in the buffer (prioritized replay's update)
 
 
+def committed_zeros(shape, dtype) -> np.ndarray:
+    """Zeros written now: ``np.zeros`` leaves the pages to the kernel until first written, so a buffer
+    would grow the process as it fills, long after its start."""
+    a = np.empty(shape, dtype=dtype)
+    a.fill(0)
+    return a
+
+
 class ReplayBuffer:
     def __init__(self, capacity: int, obs_dim: int, seed: int = 0):
         self.capacity = int(capacity)
-        self.obs = np.zeros((self.capacity, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((self.capacity, obs_dim), dtype=np.float32)
-        self.action = np.zeros(self.capacity, dtype=np.int64)
-        self.reward = np.zeros(self.capacity, dtype=np.float32)
-        self.done = np.zeros(self.capacity, dtype=np.float32)        # 1: terminal, no bootstrap
-        self.discount = np.zeros(self.capacity, dtype=np.float32)    # gamma^k of the bootstrap
+        self.obs = committed_zeros((self.capacity, obs_dim), np.float32)
+        self.next_obs = committed_zeros((self.capacity, obs_dim), np.float32)
+        self.action = committed_zeros(self.capacity, np.int64)
+        self.reward = committed_zeros(self.capacity, np.float32)
+        self.done = committed_zeros(self.capacity, np.float32)        # 1: terminal, no bootstrap
+        self.discount = committed_zeros(self.capacity, np.float32)    # gamma^k of the bootstrap
         self.pos = 0
         self.size = 0
         self.added = 0
@@ -88,7 +96,7 @@ class PrioritizedReplay(ReplayBuffer):
         self.leaves = 1
         while self.leaves < self.capacity:
             self.leaves *= 2
-        self.tree = np.zeros(2 * self.leaves)        # tree[1] is the total; leaves at [leaves, 2 leaves)
+        self.tree = committed_zeros(2 * self.leaves, np.float64)   # tree[1] is the total; leaves at [leaves, 2 leaves)
         self.max_priority = 1.0
 
     def _set(self, idx: np.ndarray, p: np.ndarray) -> None:

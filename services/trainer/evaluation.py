@@ -29,6 +29,9 @@ class Evaluator:
         self.cfg = cfg
         self.core: NavCore | None = None
         self.lidar, self.perturbation = lidar, perturbation
+        # on_hold(True) before an evaluation and on_hold(False) after it: the trainer's loop is held
+        # meanwhile, so its workers must wait (services/trainer/service.py)
+        self.on_hold = None
 
     def env(self, scenario: str) -> NavCore:
         """The one environment of every evaluation, switched to ``scenario``: a PyBullet world is tens of
@@ -74,6 +77,14 @@ class Evaluator:
     def evaluate(self, model: ModelFile, scenario: str, runs: int, on_episode=None, as_trained: bool = False) -> dict:
         """``as_trained``: the curriculum's check of what the agent has learned, without the planner's
         safety layer to help it. ``on_episode(record)`` after each run."""
+        hold = self.on_hold or (lambda held: None)
+        hold(True)
+        try:
+            return self._evaluate(model, scenario, runs, on_episode, as_trained)
+        finally:
+            hold(False)
+
+    def _evaluate(self, model: ModelFile, scenario: str, runs: int, on_episode, as_trained: bool) -> dict:
         env = self.env(scenario)
         reset, command = self._driver(model, env, as_trained)
         outcomes: collections.Counter = collections.Counter()

@@ -67,6 +67,8 @@ class TrainerNode:
         self._status_at = self._weights_at = 0.0
         self._ckpt_at_updates = run.updates
         self._accepting = True
+        self._evaluating = False
+        run.evaluator.on_hold = self._hold
 
     # ------------------------------------------------------------ the loop's side
 
@@ -131,8 +133,16 @@ class TrainerNode:
 
     def accepting(self) -> bool:
         """False while the learner is more than ``max_lag`` updates behind: workers then wait, so the
-        replay ratio (and with it the sample efficiency) is the same as in one process."""
-        return self.run.owed() <= self.max_lag
+        replay ratio (and with it the sample efficiency) is the same as in one process. False too while
+        a greedy evaluation holds the loop (minutes for a full one on a busy machine): what the workers
+        sent meanwhile would wait in the inbox, and the memory it took stays with the process."""
+        return not self._evaluating and self.run.owed() <= self.max_lag
+
+    def _hold(self, evaluating: bool) -> None:
+        """The evaluator's start and end: the workers hear at once whether to wait."""
+        self._evaluating = evaluating
+        self._accepting = self.accepting()
+        self.publish_status()
 
     # ------------------------------------------------------------ workers
 

@@ -88,8 +88,10 @@ class WorkerNode:
         self.say(f"[rlnav] worker {self.robot}: joined run {run_id}", flush=True)
 
     def ready(self) -> bool:
+        """An episode may start: a run is on and its learner takes transitions (an episode shorter
+        than one batch never reaches the wait between batches)."""
         return (self.actor is not None and self.status is not None and self.status.get("state") == "running"
-                and time.monotonic() - self.status_at < TRAINER_QUIET_S)
+                and self.status.get("accepting") is not False and time.monotonic() - self.status_at < TRAINER_QUIET_S)
 
     # ------------------------------------------------------------ one episode
 
