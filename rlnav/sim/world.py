@@ -147,7 +147,7 @@ class World:
             if scenario.obstacles or scenario.walls != host.scenario.walls:
                 raise ValueError("a robot sharing a world takes its host's walls and no boxes of its own")
             self.client, self._shapes, self._walls, self._wall_geo = host.client, host._shapes, host._walls, host._wall_geo
-            self.scenario, self.setup = scenario, None
+            self.scenario = scenario
         self._robot = pb.createMultiBody(
             baseMass=0.0, physicsClientId=self.client, baseCollisionShapeIndex=self._robot_shape(profile),
             basePosition=[0, 0, profile.height / 2])
