@@ -333,13 +333,19 @@ def moving(c: m.Twist) -> bool:
 def stop_after_loss(arr: Arrivals, keys: RobotKeys, t_kill: float, data_keys: tuple[str, ...]) -> dict:
     """From the arrivals around a kill: when the last datum (scan or odom) came, when the first zero
     command after the kill came, whether any moving command came between the first zero and the
-    first datum of the restarted source, and when that datum and the next moving command came."""
+    first datum of the restarted source, and when that datum and the next moving command came.
+    ``first_zero_after_oldest`` counts from the older of the last scan and the last odom, as the
+    planner's deadline does: a source killed between its odom and its scan of one step leaves a last
+    odom 0.1 s newer than the last scan, and the zero then comes 0.35 s after that odom."""
     seen = arr.since(t_kill - 2.0)
     data = [t for t, k, _ in seen if k in data_keys]
     cmds = [(t, moving(m.decode_twist(p))) for t, k, p in seen if k == keys.cmd_vel]
     first_zero = next((t for t, mv in cmds if t >= t_kill and not mv), None)
     before = [t for t in data if first_zero is None or t < first_zero]
     last_datum = max(before) if before else None
+    last_of = [max((t for t, k, _ in seen if k == key and (first_zero is None or t < first_zero)), default=None)
+               for key in data_keys]
+    oldest = None if None in last_of else min(last_of)
     back = next((t for t in data if first_zero is not None and t > first_zero), None)   # the new source's first
     moved_while_lost = [round(t - t_kill, 3) for t, mv in cmds
                         if mv and first_zero is not None and t > first_zero and (back is None or t < back)]
@@ -348,6 +354,7 @@ def stop_after_loss(arr: Arrivals, keys: RobotKeys, t_kill: float, data_keys: tu
             "data_again_after_kill": None if back is None else back - t_kill,
             "moving_after_data_again": None if moving_again is None else moving_again - back,
             "first_zero_after_datum": None if first_zero is None or last_datum is None else first_zero - last_datum,
+            "first_zero_after_oldest": None if first_zero is None or oldest is None else first_zero - oldest,
             "last_datum_before_kill": None if last_datum is None else t_kill - last_datum,
             "moved_while_lost": moved_while_lost}
 
@@ -379,7 +386,8 @@ def test_planner_stops_the_robot_within_half_a_second_of_losing_the_sim_and_resu
         r = stop_after_loss(arr, keys, t_kill, (keys.scan, keys.odom))
         st = trainer_status(states)
         print(f"\nFAULT sim kill -9 under the planner (DWA, 10 Hz): last scan/odom {r['last_datum_before_kill']:.3f} s "
-              f"before the kill; first zero cmd_vel {r['first_zero_after_datum']:.3f} s after it "
+              f"before the kill; first zero cmd_vel {r['first_zero_after_datum']:.3f} s after it, "
+              f"{r['first_zero_after_oldest']:.3f} s after the older of the last scan and odom "
               f"({r['first_zero_after_kill']:.3f} s after the kill); moving commands while lost: "
               f"{r['moved_while_lost']}; watchdog stops {st.get('stale_stops')}; the new sim (pid {new}): first "
               f"data {r['data_again_after_kill']:.2f} s after the kill, a moving command "

@@ -1,8 +1,8 @@
 """A short soak of the default ``rlnav up`` (trainer, workers, robot0's sim and planner): every process
-alive and restarted never, nothing dropped, and no process but the trainer growing by more than 10 MiB
-once its first two minutes are over (the 30-minute figures: docs/reliability.md). And the two causes of
-the trainer's growth, each held to its fix: the replay buffer's pages and the transitions that piled
-up in the inbox while a greedy evaluation held the learner's loop."""
+alive and restarted never, nothing dropped, and no process growing by more than 10 MiB once its first
+two minutes are over (the 30-minute figures: docs/reliability.md). And the two causes of the trainer's
+growth, each held to its fix: the replay buffer's pages and the transitions that piled up in the inbox
+while a greedy evaluation held the learner's loop."""
 
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ def test_a_worker_starts_no_episode_while_the_trainer_is_not_accepting():
 
 
 @pytest.mark.slow
-def test_four_minute_soak_keeps_every_process_but_the_trainer_flat_after_two_minutes(tmp_path):
+def test_four_minute_soak_keeps_every_process_flat_after_two_minutes(tmp_path):
     out = tmp_path / "soak.json"
     p = subprocess.run([sys.executable, "-m", "rlnav.cli", "bench", "soak", "--minutes", "4", "--warmup", "20",
                         "--sample", "20", "--workers", "2", "--json", str(out)],
@@ -107,8 +107,6 @@ def test_four_minute_soak_keeps_every_process_but_the_trainer_flat_after_two_min
     assert r["trainer_episodes"] > 0 and r["robot_outcomes"] >= 0
     assert not any(r["dropped"].values()), r["dropped"]
     late = {n: g for n, g in r["growth_after_2min_mib"].items() if g is not None}
+    print(f"\nSOAK 4 min, 2 workers: RSS growth after the first two minutes, MiB: {late}")
     assert {"trainer", "planner", "sim", "router", "dashboard"} <= set(late), late
-    # the trainer's RSS steps up once or twice outside Python's allocator (25 and 35 MiB in the 30-minute
-    # soak, docs/reliability.md), at a minute that moves with the load: bounded, not flat
-    assert all(g <= 10.0 for n, g in late.items() if n != "trainer"), late
-    assert late["trainer"] <= 48.0, late
+    assert all(g <= 10.0 for g in late.values()), late
