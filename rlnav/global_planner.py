@@ -54,15 +54,20 @@ class GridMap:
         self.nx, self.ny = int(math.ceil((x1 - x0) / resolution)), int(math.ceil((y1 - y0) / resolution))
         xs = x0 + (np.arange(self.nx) + 0.5) * resolution
         ys = y0 + (np.arange(self.ny) + 0.5) * resolution
-        X, Y = np.meshgrid(xs, ys, indexing="ij")
         occ = np.zeros((self.nx, self.ny), dtype=bool)
         for w in walls:
             c, s = math.cos(w.yaw), math.sin(w.yaw)
+            # only the cells near the wall can be within its inflation: a map of many walls stays cheap
+            reach = (abs(c) * w.size[0] + abs(s) * w.size[1]) / 2 + inflation + resolution, \
+                (abs(s) * w.size[0] + abs(c) * w.size[1]) / 2 + inflation + resolution
+            i = slice(*np.searchsorted(xs, [w.position[0] - reach[0], w.position[0] + reach[0]]))
+            j = slice(*np.searchsorted(ys, [w.position[1] - reach[1], w.position[1] + reach[1]]))
+            X, Y = np.meshgrid(xs[i], ys[j], indexing="ij")
             dx, dy = X - w.position[0], Y - w.position[1]
             lx, ly = np.abs(c * dx + s * dy), np.abs(-s * dx + c * dy)
             qx, qy = lx - w.size[0] / 2, ly - w.size[1] / 2
             dist = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
-            occ |= dist <= inflation
+            occ[i, j] |= dist <= inflation
         self.occ = occ
 
     def cell(self, p) -> tuple[int, int]:
