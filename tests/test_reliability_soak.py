@@ -17,24 +17,33 @@ import pytest
 from conftest import REPO
 
 
-def rss_mib() -> float:
+# In a fresh interpreter: in the test's own process, memory that earlier tests freed (malloc keeps it)
+# can hold the buffer without any new page, whatever the buffer does.
+_BUFFER_RSS = """
+import json, sys
+from rlnav.agent import replay
+
+def rss_mib():
     for line in open("/proc/self/status"):
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024.0
-    raise RuntimeError("no VmRSS")
+
+before = rss_mib()
+buf = getattr(replay, sys.argv[1])(50_000, 30)
+made = rss_mib()
+for i in range(buf.capacity):
+    buf.add([0.5] * 30, 1, 0.1, [0.5] * 30, False, 0.99)
+print(json.dumps([made - before, rss_mib() - made]))
+"""
 
 
-def test_a_replay_buffer_takes_its_memory_when_made_not_as_it_fills():
-    from rlnav.agent.replay import PrioritizedReplay, ReplayBuffer
-    for cls in (ReplayBuffer, PrioritizedReplay):
-        before = rss_mib()
-        buf = cls(50_000, 30)
-        made = rss_mib()
-        for i in range(buf.capacity):
-            buf.add([0.5] * 30, 1, 0.1, [0.5] * 30, False, 0.99)
-        assert made - before >= 11.0, (cls.__name__, made - before)      # 2 x 5.7 MiB of observations
-        assert rss_mib() - made < 2.0, (cls.__name__, rss_mib() - made)
-        del buf
+@pytest.mark.parametrize("name", ["ReplayBuffer", "PrioritizedReplay"])
+def test_a_replay_buffer_takes_its_memory_when_made_not_as_it_fills(name):
+    r = subprocess.run([sys.executable, "-c", _BUFFER_RSS, name], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    made, filling = json.loads(r.stdout.splitlines()[-1])
+    assert made >= 11.0, made           # 2 x 5.7 MiB of observations
+    assert filling < 2.0, filling
 
 
 class FakeBus:

@@ -145,7 +145,18 @@ def test_in_lockstep_the_world_steps_once_every_robot_has_answered_its_latest_st
         odoms = {r: bus.inbox(keys[r].odom, maxsize=64, keep_latest=False) for r in robots}
         status = bus.inbox(keys["robot0"].sim_status, maxsize=4)
         procs.start("sim", "--scenario", WAREHOUSE, "--robots", ",".join(robots), "--lockstep", "--connect", router)
-        first = {r: m.decode_odom(odoms[r].get(timeout=60)[1]) for r in robots}
+
+        def next_odom(robot, after: float = -1.0, timeout: float = 60.0):
+            """The robot's next state newer than ``after``: published, or asked for as a late joiner does
+            (the first one can go out before the router has told the sim of this subscriber)."""
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                item = odoms[robot].get(timeout=1.0) or next(iter(bus.get_latest(keys[robot].odom)), None)
+                if item is not None and (o := m.decode_odom(item[1])).stamp > after:
+                    return o
+            raise AssertionError(f"no state of {robot} newer than {after} in {timeout} s")
+
+        first = {r: next_odom(r) for r in robots}
 
         def answer(robot, odom, v=0.5):
             bus.put(keys[robot].cmd_vel, m.encode_twist(m.Twist(v, 0.0, stamp=odom.stamp)), reliable=True)
@@ -153,9 +164,10 @@ def test_in_lockstep_the_world_steps_once_every_robot_has_answered_its_latest_st
         answer("robot0", first["robot0"])
         answer("robot0", first["robot0"], v=-0.2)        # a second answer to the same state: ignored
         time.sleep(1.0)
-        assert odoms["robot0"].drain() == [] and odoms["robot1"].drain() == []    # robot1 has not answered
+        for r in robots:                                                    # robot1 has not answered
+            assert all(m.decode_odom(p).stamp == first[r].stamp for _, p in odoms[r].drain())
         answer("robot1", first["robot1"])
-        after = {r: m.decode_odom(odoms[r].get(timeout=30)[1]) for r in robots}    # a starved sim is slow
+        after = {r: next_odom(r, first[r].stamp, timeout=30) for r in robots}     # a starved sim is slow
         for r in robots:
             assert after[r].stamp == pytest.approx(first[r].stamp + 0.1) and after[r].run == first[r].run
         assert after["robot0"].x > first["robot0"].x                    # the first answer drove it
