@@ -44,6 +44,12 @@ def _chain(points, leg) -> np.ndarray:
     return resample_polyline(np.concatenate(out), SPACING)
 
 
+def half_extent(w: Wall) -> tuple[float, float]:
+    """Half the sides of the axis-aligned box around wall ``w`` (rotated by its yaw)."""
+    c, s = abs(math.cos(w.yaw)), abs(math.sin(w.yaw))
+    return (c * w.size[0] + s * w.size[1]) / 2, (s * w.size[0] + c * w.size[1]) / 2
+
+
 class GridMap:
     """Occupancy grid of the walls, inflated by ``inflation`` metres."""
 
@@ -58,8 +64,7 @@ class GridMap:
         for w in walls:
             c, s = math.cos(w.yaw), math.sin(w.yaw)
             # only the cells near the wall can be within its inflation: a map of many walls stays cheap
-            reach = (abs(c) * w.size[0] + abs(s) * w.size[1]) / 2 + inflation + resolution, \
-                (abs(s) * w.size[0] + abs(c) * w.size[1]) / 2 + inflation + resolution
+            reach = [h + inflation + resolution for h in half_extent(w)]
             i = slice(*np.searchsorted(xs, [w.position[0] - reach[0], w.position[0] + reach[0]]))
             j = slice(*np.searchsorted(ys, [w.position[1] - reach[1], w.position[1] + reach[1]]))
             X, Y = np.meshgrid(xs[i], ys[j], indexing="ij")

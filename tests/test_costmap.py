@@ -9,7 +9,7 @@ import pytest
 
 from rlnav import global_planner
 from rlnav.control.core import PlannerCore
-from rlnav.control.costmap import NO_PLAN_AFTER_S, Costmap, plan_on_costmap
+from rlnav.control.costmap import NO_PLAN_AFTER_S, Costmap, Replanner, StaticLayer, plan_on_costmap
 from rlnav.control.goals import GoalHandler, RunStart
 from rlnav.messages import Episode, Scan
 from rlnav.profile import PROFILES
@@ -183,6 +183,23 @@ def test_a_replan_keeps_off_the_maps_walls_beyond_the_lidar():
                 [{"size": [1.0, 1.0], "position": [0.0, float("inf")]}], [{"size": [1.0, 1.0], "position": [0.0, 0.0], "yaw": "n"}]):
         with pytest.raises(ValueError, match="walls"):
             RunStart.of(Episode("start", "robot0", 1, 0, "static", 0.0, extra={**extra, "walls": bad}))
+
+
+def test_a_static_layer_without_bounds_holds_a_turned_wall_whole_and_is_made_once_a_map():
+    """Without the map's bounds the layer spans its walls as each is turned: a 2 m wall at 45 degrees
+    reaches 0.71 m either way of its centre, beyond its unturned half-width of 0.05 m."""
+    from rlnav.scenario import Wall
+    wall = Wall(size=(2.0, 0.1, 1.0), position=(0.0, 0.0), yaw=math.pi / 4)
+    layer = StaticLayer([wall], Costmap(inflation=0.1))
+    cell = lambda x, y: tuple(np.floor((np.array([x, y]) - layer.origin) / 0.05).astype(int))
+    assert layer.occ[cell(0.65, 0.65)] and layer.occ[cell(-0.65, -0.65)] and not layer.occ[cell(0.65, -0.65)]
+    r = Replanner(0.1)
+    r.set_map(((-3.0, -3.0), (3.0, 3.0)), [wall])
+    first = r.static
+    r.set_map(((-3.0, -3.0), (3.0, 3.0)), [Wall(size=(2.0, 0.1, 1.0), position=(0.0, 0.0), yaw=math.pi / 4)])
+    assert r.static is first                                        # the same map: the same layer
+    r.set_map(((-3.0, -3.0), (3.0, 3.0)), None)
+    assert r.static is None and r.bounds == ((-3.0, -3.0), (3.0, 3.0))
 
 
 def test_replanning_off_keeps_the_plan():

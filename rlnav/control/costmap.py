@@ -114,10 +114,9 @@ class StaticLayer:
 
     def __init__(self, walls, costmap: Costmap, bounds=None):
         res = costmap.res
-        if bounds is None:
-            corners = np.array([[w.position[0] + sx * w.size[0] / 2, w.position[1] + sy * w.size[1] / 2]
-                                for w in walls for sx in (-1, 1) for sy in (-1, 1)]).reshape(-1, 2)
-            bounds = (tuple(corners.min(axis=0)), tuple(corners.max(axis=0)))
+        if bounds is None:                      # the walls' own extent, each turned by its yaw
+            ext = np.array([[w.position[0], w.position[1], *global_planner.half_extent(w)] for w in walls])
+            bounds = (tuple((ext[:, :2] - ext[:, 2:]).min(axis=0)), tuple((ext[:, :2] + ext[:, 2:]).max(axis=0)))
         (x0, y0), (x1, y1) = bounds
         pad = costmap.inflation + res
         lo = np.floor((np.array([x0, y0]) - pad) / res) * res
@@ -179,12 +178,16 @@ class Replanner:
         self._job = None                          # background: the search under way
         self.bounds = None                        # the map's extent, where the run gives one
         self.static: StaticLayer | None = None    # the map's walls, where the run gives them
+        self._map = None                          # (bounds, walls) the static layer was made of
         self.reset()
 
     def set_map(self, bounds, walls=None) -> None:
-        """The run's map: its extent (replans stay inside it) and its walls (replans keep off them)."""
+        """The run's map: its extent (replans stay inside it) and its walls (replans keep off them). The
+        same map as the last run's keeps its static layer: runs in one world do not rasterise it again."""
         self.bounds = bounds
-        self.static = StaticLayer(walls, self.costmap, bounds) if walls else None
+        if (bounds, walls) != self._map:
+            self.static = StaticLayer(walls, self.costmap, bounds) if walls else None
+            self._map = (bounds, walls)
 
     def reset(self) -> None:
         self.costmap.reset()
