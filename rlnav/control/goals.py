@@ -41,13 +41,16 @@ MAX_GOAL_DISTANCE_M = 1000.0  # a local planner's plan, not a road trip
 MAX_WALLS = 20_000            # a run start's map: a building's walls merged into boxes
 
 
+def _finite(c) -> bool:
+    return isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+
+
 def _points(v, what: str, limit: int) -> list[tuple[float, float]]:
     if not isinstance(v, list) or not v or len(v) > limit:
         raise ValueError(f"a run start needs {what}: a list of 1 to {limit} [x, y]")
     out = []
     for p in v:
-        if not (isinstance(p, list) and len(p) == 2 and all(
-                isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c) for c in p)):
+        if not (isinstance(p, list) and len(p) == 2 and all(_finite(c) for c in p)):
             raise ValueError(f"a run start's {what} holds {p!r}, not a finite [x, y]")
         out.append((float(p[0]), float(p[1])))
     return out
@@ -57,13 +60,13 @@ def _walls(v) -> list[Wall]:
     """A run start's ``walls``: [{size: [sx, sy, ...], position: [x, y, ...], yaw}], finite, sizes > 0."""
     if not isinstance(v, list) or len(v) > MAX_WALLS:
         raise ValueError(f"a run start's walls are a list of at most {MAX_WALLS} {{size, position, yaw}}")
-    num = lambda c: isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
     out = []
     for w in v:
         size, pos = (w.get("size"), w.get("position")) if isinstance(w, dict) else (None, None)
         yaw = w.get("yaw", 0.0) if isinstance(w, dict) else None
-        if not (isinstance(size, list) and len(size) >= 2 and all(num(c) for c in size) and size[0] > 0 and size[1] > 0
-                and isinstance(pos, list) and len(pos) >= 2 and all(num(c) for c in pos) and num(yaw)):
+        if not (isinstance(size, list) and len(size) >= 2 and all(_finite(c) for c in size) and size[0] > 0
+                and size[1] > 0 and isinstance(pos, list) and len(pos) >= 2 and all(_finite(c) for c in pos)
+                and _finite(yaw)):
             raise ValueError(f"a run start's walls hold {w!r}, not {{size: [sx, sy], position: [x, y], yaw}}")
         out.append(Wall(size=(float(size[0]), float(size[1]), 1.0), position=(float(pos[0]), float(pos[1])), yaw=float(yaw)))
     return out
