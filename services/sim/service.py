@@ -178,6 +178,19 @@ class SimNode:
         it (a client that answers each new scan once)."""
         return cmd.stamp is None or msg.stamp_to_dict(cmd.stamp) == msg.stamp_to_dict(self.state_stamp)
 
+    def answer(self, key: str, payload: bytes) -> Twist | None:
+        """Lockstep: a cmd_vel for the latest state, or None for one that is malformed (dropped and
+        counted) or answers another state (ignored and counted)."""
+        try:
+            cmd = msg.decode_twist(payload)
+        except msg.DecodeError as e:
+            self.bus.count_drop(key, e)
+            return None
+        if not self.answers_latest(cmd):
+            self.ignored_cmds += 1
+            return None
+        return cmd
+
     def run_lockstep(self, stop) -> None:
         self.lockstep = True
         cmd_box = self.bus.inbox(self.keys.cmd_vel, maxsize=1024, keep_latest=False)
@@ -187,18 +200,8 @@ class SimNode:
             item = cmd_box.get(timeout=0.05)
             self.maybe_republish()
             self.apply_goal_requests()
-            if item is None:
-                continue
-            key, payload = item
-            try:
-                cmd = msg.decode_twist(payload)
-            except msg.DecodeError as e:
-                self.bus.count_drop(key, e)
-                continue
-            if not self.answers_latest(cmd):
-                self.ignored_cmds += 1
-                continue
-            if not self.step(cmd) and not self.next_run():
+            cmd = None if item is None else self.answer(*item)
+            if cmd is not None and not self.step(cmd) and not self.next_run():
                 return
 
     def run_realtime(self, stop) -> None:
@@ -308,12 +311,10 @@ class SharedSim:
         """Robot ``i``'s first command for its latest state, into ``answers``; the others counted."""
         n = self.nodes[i]
         for key, payload in items:
-            try:
-                cmd = msg.decode_twist(payload)
-            except msg.DecodeError as e:
-                n.bus.count_drop(key, e)
+            cmd = n.answer(key, payload)
+            if cmd is None:
                 continue
-            if i in answers or not n.answers_latest(cmd):
+            if i in answers:
                 n.ignored_cmds += 1
             else:
                 answers[i] = cmd
