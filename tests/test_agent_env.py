@@ -66,7 +66,7 @@ def test_analytic_lidar_agrees_with_pybullet(scenario):
                 break
             if w.clearance < 0.02:      # a ray starting inside a box: PyBullet is not consistent there
                 continue
-            a, b = w.ranges(), core.lidar.ranges()
+            a, b = w.pybullet_ranges(), w.analytic_ranges()
             both = np.isfinite(a) & np.isfinite(b)
             diff = np.full(a.shape, np.inf)
             diff[both] = np.abs(a[both] - b[both])

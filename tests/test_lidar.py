@@ -38,9 +38,9 @@ def random_poses(world: World, n: int, rng: np.random.Generator):
 def full_scan(world: World) -> np.ndarray:
     """PyBullet's scan with every beam cast (no cull)."""
     near = world._beams_near
-    world._beams_near = lambda: np.ones(world.lidar.beams, dtype=bool)
+    world._beams_near = lambda geo=None: np.ones(world.lidar.beams, dtype=bool)
     try:
-        return world.ranges()
+        return world.pybullet_ranges()
     finally:
         world._beams_near = near
 
@@ -50,7 +50,7 @@ def test_culled_beams_give_pybullets_scan_bit_for_bit():
     for sc in worlds():
         w = World(sc)
         for _ in random_poses(w, 40, rng):
-            assert np.array_equal(w.ranges(), full_scan(w)), sc.name
+            assert np.array_equal(w.pybullet_ranges(), full_scan(w)), sc.name
         w.close()
 
 
@@ -80,7 +80,7 @@ def test_analytic_lidar_within_a_millimetre_of_pybullet_on_random_scans(n):
     for sc in worlds():
         w = World(sc)
         for _ in random_poses(w, n // 12 + 1, rng):
-            a, b = w.analytic_ranges(), w.ranges()
+            a, b = w.analytic_ranges(), w.pybullet_ranges()
             both = np.isfinite(a) & np.isfinite(b)
             same = (np.isinf(a) & np.isinf(b)) | (both & (np.abs(np.where(both, a, 0.0) - np.where(both, b, 0.0)) <= MM))
             for i in np.flatnonzero(~same):
@@ -93,3 +93,62 @@ def test_analytic_lidar_within_a_millimetre_of_pybullet_on_random_scans(n):
     assert scans >= n
     assert not bad, f"{len(bad)} of {beams} beams off by more than 1 mm, e.g. {bad[:3]}"
     assert grazing < beams * 2e-3       # the grazing beams are rare
+
+
+def test_the_sims_lidar_is_the_analytic_one_and_pybullets_on_request():
+    sc = load_scenario("scn1b")
+    analytic, cast = World(sc), World(sc, lidar_model="pybullet")
+    for w in (analytic, cast):
+        w.reset(0)
+        w.x, w.y = -1.5, 0.3            # the box in range
+        w._place()
+    assert np.array_equal(analytic.ranges(), analytic.analytic_ranges())
+    assert np.array_equal(cast.ranges(), cast.pybullet_ranges())
+    a, b = analytic.ranges(), cast.ranges()
+    assert np.isfinite(a).sum() > 10 and np.array_equal(np.isfinite(a), np.isfinite(b))
+    assert np.abs(a[np.isfinite(a)] - b[np.isfinite(a)]).max() <= MM
+    with pytest.raises(ValueError, match="lidar_model"):
+        World(sc, lidar_model="raytrace")
+
+
+def test_another_robot_is_cast_by_pybullet_in_the_analytic_lidar():
+    """A robot is a cylinder (or a prism), not a box: the beams that can meet it are PyBullet's, so the
+    analytic scan of a shared world is PyBullet's there to the bit, and elsewhere within 1 mm."""
+    from rlnav.scenario import parse_scenario
+    from rlnav.sim.shared import SharedWorld
+    sc = parse_scenario({"name": "hall", "world": {"bounds": [[-5, -5], [5, 5]],
+                                                   "walls": [{"size": [0.2, 6.0, 1.0], "position": [2.5, 0.0]}]},
+                         "global_planner": "straight",
+                         "robots": [{"robot": {"start": p}, "goals": [[4.0, 4.0]]}
+                                    for p in ([0, 0, 0], [1.2, 0.3, 1.0], [0.4, -1.0, 2.0])]})
+    shared = SharedWorld(sc, 3)
+    rng = np.random.default_rng(3)
+    met = 0
+    for _ in range(50):
+        a = shared.robots[0]
+        a.yaw = float(rng.uniform(-math.pi, math.pi))
+        a._place()
+        near = a._beams_near(a._peer_geo())
+        got, want = a.analytic_ranges(), a.pybullet_ranges()
+        assert np.array_equal(got[near], want[near])
+        both = np.isfinite(got) & np.isfinite(want)
+        assert np.array_equal(np.isfinite(got), np.isfinite(want))
+        assert np.abs(got[both] - want[both]).max() <= MM
+        met += int((np.isfinite(want) & near).sum())
+    assert met > 100                  # the other robots were seen
+    shared.close()
+
+
+def test_a_body_lower_than_the_lidar_is_felt_and_not_seen():
+    """The scan is a plane at the lidar's height: a box below it is in neither lidar, yet the robot
+    driving into it collides."""
+    from rlnav.scenario import parse_scenario
+    low = World(parse_scenario({"name": "kerb", "world": {"bounds": [[-3, -3], [3, 3]]}, "robot": {"start": [0, 0, 0]},
+                                "goals": [[2.5, 0]], "global_planner": "straight",
+                                "obstacles": [{"size": [0.3, 1.0, 0.1], "position": [1.0, 0.0]}]}))
+    low.reset(0)
+    assert np.isinf(low.analytic_ranges()).all() and np.isinf(low.pybullet_ranges()).all()
+    for _ in range(60):
+        if low.step(0.2, 0.0).outcome:
+            break
+    assert low.outcome == "collision"

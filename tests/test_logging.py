@@ -82,8 +82,8 @@ def test_bench_shows_a_bar_of_its_measurements_with_an_eta(tmp_path):
     p = subprocess.run([*RLNAV, "bench", "sim", "--steps", "1000", "--clutter", "0"], cwd=REPO,
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "bench sim: 100%" in p.stderr and "3/3 [" in p.stderr and "<" in p.stderr   # n/N [elapsed<eta, rate]
-    assert "bench sim: 1000 steps" in p.stdout and "3/3" not in p.stdout
+    assert "bench sim: 100%" in p.stderr and "4/4 [" in p.stderr and "<" in p.stderr   # n/N [elapsed<eta, rate]
+    assert "bench sim: 1000 steps" in p.stdout and "4/4" not in p.stdout
 
 
 @pytest.mark.slow

@@ -20,12 +20,11 @@ Keywords of the env (and fields of :class:`EnvConfig`): ``scenario`` (a file or 
 ``lidar`` (dict of :class:`LidarConfig`), ``perturbation`` (dict of :class:`Perturbation`), ``dt``,
 ``lidar_model`` ("analytic" | "pybullet").
 
-The lidar: the world's own ``ranges()`` casts its rays with PyBullet (the largest cost of a training
-step). Every body in these worlds is a box standing on the floor, so the same scan is also computed
-in closed form (``rlnav.sim.world.box_ranges``: ray/box slab intersection, 2-D at the lidar's height),
-all boxes at once: ``lidar_model="analytic"``, the default, agrees with PyBullet's within a millimetre
-(tests/test_lidar.py checks it), and applies the same noise and dropout. Dynamics,
-contact and outcomes stay the world's.
+The lidar is the world's (``lidar_model``): every body in these worlds is a box standing on the floor,
+so by default the scan is computed in closed form (``rlnav.sim.world.box_ranges``: ray/box slab
+intersection, 2-D at the lidar's height), within a millimetre of PyBullet's ``rayTestBatch``
+(tests/test_lidar.py checks it), with the same noise and dropout; ``"pybullet"`` casts the rays.
+Dynamics, contact and outcomes stay the world's.
 
 Odometry drift (``Perturbation.odom_drift``) shifts the pose the agent *encodes*, as on a real robot;
 the world's ground truth decides the outcome.
@@ -43,11 +42,10 @@ from rlnav.agent.actions import ActionSet
 from rlnav.agent.encoding import EncodingConfig, Encoder
 from rlnav.agent.reward import OUTCOME_OF, TIMEOUT, RewardConfig, reward
 from rlnav.control.costmap import Replanner
-from rlnav.messages import Scan
 from rlnav.profile import get_profile
 from rlnav.scenario import Scenario, load_scenario
 from rlnav.sim.run import RunRecorder
-from rlnav.sim.world import LidarConfig, Perturbation, World
+from rlnav.sim.world import LIDAR_MODELS, LidarConfig, Perturbation, World
 from rlnav.worlds.make import SPLITS, parse_generated, world_scenario
 
 ENV_ID = "rlnav/Navigation-v0"
@@ -119,24 +117,6 @@ class EnvConfig:
         return cls(**d)
 
 
-# ---------------------------------------------------------------- analytic lidar
-
-
-class AnalyticLidar:
-    """The world's lidar in closed form (see the module's docstring)."""
-
-    def __init__(self, world: World):
-        self.world = world
-
-    def ranges(self) -> np.ndarray:
-        return self.world.analytic_ranges()
-
-    def scan(self) -> Scan:
-        w = self.world
-        return Scan(stamp=w.t, angle_min=float(w.beam_angles[0]), angle_increment=w.angle_increment,
-                    range_min=w.lidar.range_min, range_max=w.lidar.range_max, ranges=self.ranges())
-
-
 # ---------------------------------------------------------------- the plain environment
 
 
@@ -145,8 +125,8 @@ class NavCore:
 
     def __init__(self, config: EnvConfig | None = None, scenario: Scenario | None = None):
         self.cfg = cfg = config or EnvConfig()
-        if cfg.lidar_model not in ("analytic", "pybullet"):
-            raise ValueError(f"lidar_model must be analytic or pybullet, got {cfg.lidar_model!r}")
+        if cfg.lidar_model not in LIDAR_MODELS:
+            raise ValueError(f"lidar_model must be one of {', '.join(LIDAR_MODELS)}, got {cfg.lidar_model!r}")
         self.profile = get_profile(cfg.profile)
         self.world: World | None = None
         if scenario is not None:
@@ -169,8 +149,8 @@ class NavCore:
         self.scenario = item.scenario(k) if isinstance(item, Generated) else item
         if self.world is None:
             cfg = self.cfg
-            self.world = World(self.scenario, self.profile, cfg.lidar, dt=cfg.dt, perturbation=cfg.perturbation)
-            self.lidar = AnalyticLidar(self.world) if cfg.lidar_model == "analytic" else None
+            self.world = World(self.scenario, self.profile, cfg.lidar, dt=cfg.dt, perturbation=cfg.perturbation,
+                               lidar_model=cfg.lidar_model)
         elif self.world.scenario is not self.scenario:
             self.world.load(self.scenario)
 
@@ -187,13 +167,10 @@ class NavCore:
             self.world.close()
         self.world = None
 
-    def _scan(self) -> Scan:
-        return self.lidar.scan() if self.lidar is not None else self.world.scan()
-
     def _observe(self):
         o = self.world.odom()
         self.pose, self.vel = (o.x, o.y, o.yaw), (o.v, o.w)
-        self.scan = self._scan()
+        self.scan = self.world.scan()
         self.replanned = False
         if self.replanner is not None and self.scenario.replan:     # a file may keep its path fixed
             e = self.encoder

@@ -23,10 +23,10 @@ START_MARGIN = 0.1      # m: a run starts only where no other robot's body lies 
 
 class SharedWorld:
     def __init__(self, scenario: Scenario, n: int, profile: RobotProfile = PROFILES["burger_sim"],
-                 lidar: LidarConfig | None = None, dt: float = 0.1, seed: int = 0):
+                 lidar: LidarConfig | None = None, dt: float = 0.1, seed: int = 0, lidar_model: str = "analytic"):
         scenario.check_places(n)
-        first = World(scenario.for_robot(0), profile, lidar, dt=dt)
-        self.robots = [first] + [World(scenario.for_robot(i), profile, lidar, dt=dt, host=first)
+        first = World(scenario.for_robot(0), profile, lidar, dt=dt, lidar_model=lidar_model)
+        self.robots = [first] + [World(scenario.for_robot(i), profile, lidar, dt=dt, host=first, lidar_model=lidar_model)
                                  for i in range(1, n)]
         # every body at its start before any robot looks at the others (a robot never reset has no pose)
         for w in self.robots:

@@ -33,6 +33,7 @@ from rlnav.messages import Odom, Scan
 from rlnav.profile import PROFILES, RobotProfile
 from rlnav.protocol import Outcome
 from rlnav.scenario import MovingBox, RunSetup, Scenario
+from rlnav.sim import LIDAR_MODELS
 from rlnav import global_planner
 
 REACHED, COLLISION, OUT_OF_BOUNDS, TIMEOUT = (Outcome.REACHED.value, Outcome.COLLISION.value,
@@ -126,9 +127,15 @@ def _columns(size, position, yaw=0.0) -> list[float]:
 class World:
     def __init__(self, scenario: Scenario, profile: RobotProfile = PROFILES["burger_sim"],
                  lidar: LidarConfig | None = None, dt: float = 0.1,
-                 perturbation: Perturbation | None = None, host: "World | None" = None):
+                 perturbation: Perturbation | None = None, host: "World | None" = None,
+                 lidar_model: str = "analytic"):
         """``host``: the world of another robot whose PyBullet client and walls this robot shares (it
-        takes no boxes of its own: a shared world's scenario has none)."""
+        takes no boxes of its own: a shared world's scenario has none). ``lidar_model``: how ``ranges``
+        casts the scan, ``"analytic"`` (closed form, PyBullet's for the beams that can meet another
+        robot) or ``"pybullet"`` (``rayTestBatch`` for every beam that can meet a body)."""
+        if lidar_model not in LIDAR_MODELS:
+            raise ValueError(f"lidar_model must be one of {', '.join(LIDAR_MODELS)}, got {lidar_model!r}")
+        self.lidar_model = lidar_model
         self.base_profile = profile
         self.profile = profile
         self.lidar = lidar or LidarConfig()
@@ -147,6 +154,7 @@ class World:
             if scenario.obstacles or scenario.walls != host.scenario.walls:
                 raise ValueError("a robot sharing a world takes its host's walls and no boxes of its own")
             self.client, self._shapes, self._walls, self._wall_geo = host.client, host._shapes, host._walls, host._wall_geo
+            self._wall_heights = host._wall_heights
             self.scenario = scenario
         self._robot = pb.createMultiBody(
             baseMass=0.0, physicsClientId=self.client, baseCollisionShapeIndex=self._robot_shape(profile),
@@ -181,6 +189,7 @@ class World:
         self.scenario = scenario
         self._walls = [self._box(w.size, w.position, w.yaw) for w in scenario.walls]
         self._wall_geo = np.array([_columns(w.size, w.position, w.yaw) for w in scenario.walls]).reshape(-1, 6)
+        self._wall_heights = [w.size[2] for w in scenario.walls]
         self.setup = None
 
     def _box(self, size, position, yaw=0.0) -> int:
@@ -227,6 +236,10 @@ class World:
         # every body's box as columns (cx, cy, hx, hy, cos, sin): the obstacles', then the walls'
         self._geo = np.vstack([np.array([_columns(o.size, o.start) for o in obstacles]).reshape(-1, 6),
                                self._wall_geo])
+        # the rows the lidar's plane cuts (a body lower than the lidar is felt, never seen); None: all
+        heights = np.array([o.size[2] for o in obstacles] + self._wall_heights, dtype=float)
+        low = heights <= self.base_profile.lidar_height
+        self._seen_rows = np.flatnonzero(~low) if low.any() else None
         lo, hi = self.perturb.limit_scale
         if (lo, hi) != (1.0, 1.0):
             k = float(self.rng.uniform(lo, hi))
@@ -443,8 +456,12 @@ class World:
     # ------------------------------------------------------------ sensors
 
     def ranges(self) -> np.ndarray:
+        """One lidar sweep by the world's ``lidar_model``."""
+        return self.analytic_ranges() if self.lidar_model == "analytic" else self.pybullet_ranges()
+
+    def pybullet_ranges(self) -> np.ndarray:
         """One lidar sweep: PyBullet's rayTestBatch from the lidar's height, cast only for the beams
-        that can meet some body (the others hit nothing)."""
+        that can meet some body (the others hit nothing); the referee of the analytic one."""
         L = self.lidar
         nearest = self._circle_clearance()
         if self.peers:
@@ -456,21 +473,7 @@ class World:
         r = np.full(L.beams, L.range_max)
         hit = np.zeros(L.beams, dtype=bool)
         if cast.any():
-            c, s = math.cos(self.yaw), math.sin(self.yaw)
-            dx = c * self._cos[cast] - s * self._sin[cast]
-            dy = s * self._cos[cast] + c * self._sin[cast]
-            # Rays start at range_min, outside the robot's own body, which they must not see.
-            f, t = np.empty((len(dx), 3)), np.empty((len(dx), 3))
-            f[:, 0] = self.x + dx * L.range_min
-            f[:, 1] = self.y + dy * L.range_min
-            f[:, 2] = t[:, 2] = self.profile.lidar_height
-            t[:, 0] = self.x + dx * L.range_max
-            t[:, 1] = self.y + dy * L.range_max
-            hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
-            self.casts += 1
-            ids, _, frac = list(zip(*hits))[:3]
-            r[cast] = L.range_min + np.asarray(frac) * (L.range_max - L.range_min)
-            hit[cast] = np.asarray(ids) >= 0
+            self._cast(cast, r, hit)
         return L.measure(r, hit, self.rng)
 
     def _sectors(self, geo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -496,10 +499,10 @@ class World:
         width[holds | (width > n)] = n
         return near, lo, width
 
-    def _beams_near(self) -> np.ndarray:
-        """The beams whose ray can meet some body (the others hit nothing)."""
+    def _beams_near(self, geo: np.ndarray | None = None) -> np.ndarray:
+        """The beams whose ray can meet some body of ``geo`` (default: any; the others hit nothing)."""
         n = self.lidar.beams
-        _, lo, width = self._sectors()
+        _, lo, width = self._sectors(geo)
         # each body's beams [lo, lo + width) on two turns of the circle, counted by a running sum
         marks = np.zeros(2 * n + 1, dtype=int)
         np.add.at(marks, lo, 1)
@@ -507,11 +510,32 @@ class World:
         inside = np.cumsum(marks)[:2 * n] > 0
         return inside[:n] | inside[n:]
 
-    def analytic_ranges(self) -> np.ndarray:
-        """The same sweep in closed form (``box_ranges``), each body cast only by the beams that can
-        meet it, with the same noise and dropout; another robot is taken for its box (``body_columns``)."""
+    def _cast(self, cast: np.ndarray, r: np.ndarray, hit: np.ndarray) -> None:
+        """PyBullet's ray test for the beams ``cast`` (a mask), written into ``r`` and ``hit``."""
         L = self.lidar
-        geo = self._seen_geo()
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        dx = c * self._cos[cast] - s * self._sin[cast]
+        dy = s * self._cos[cast] + c * self._sin[cast]
+        # Rays start at range_min, outside the robot's own body, which they must not see.
+        f, t = np.empty((len(dx), 3)), np.empty((len(dx), 3))
+        f[:, 0] = self.x + dx * L.range_min
+        f[:, 1] = self.y + dy * L.range_min
+        f[:, 2] = t[:, 2] = self.profile.lidar_height
+        t[:, 0] = self.x + dx * L.range_max
+        t[:, 1] = self.y + dy * L.range_max
+        hits = pb.rayTestBatch(f, t, numThreads=0, physicsClientId=self.client)
+        self.casts += 1
+        ids, _, frac = list(zip(*hits))[:3]
+        r[cast] = L.range_min + np.asarray(frac) * (L.range_max - L.range_min)
+        hit[cast] = np.asarray(ids) >= 0
+
+    def analytic_ranges(self) -> np.ndarray:
+        """The same sweep in closed form (``box_ranges``) against the boxes and walls the lidar's plane
+        cuts, each cast only by the beams that can meet it, with the same noise and dropout. Another
+        robot (a cylinder or a prism, not a box) is left to PyBullet: the beams that can meet it are
+        cast by ``rayTestBatch``, whose answer for them counts every body."""
+        L = self.lidar
+        geo = self._geo if self._seen_rows is None else self._geo[self._seen_rows]
         near, lo, width = self._sectors(geo)
         body = np.repeat(near, width)
         beam = (np.repeat(lo, width) + np.arange(len(body)) - np.repeat(np.cumsum(width) - width, width)) % L.beams
@@ -520,7 +544,12 @@ class World:
         sin_d = s * self._cos[beam] + c * self._sin[beam]
         r = np.full(L.beams, np.inf)
         np.minimum.at(r, beam, _slab(self.x, self.y, cos_d, sin_d, geo[body], L.range_min, L.range_max))
-        return L.measure(r, np.isfinite(r), self.rng)
+        hit = np.isfinite(r)
+        if self.peers:
+            cast = self._beams_near(self._peer_geo())
+            if cast.any():
+                self._cast(cast, r, hit)
+        return L.measure(r, hit, self.rng)
 
     def scan(self, stamp: float | None = None) -> Scan:
         return Scan(stamp=self.t if stamp is None else stamp, angle_min=float(self.beam_angles[0]),

@@ -37,6 +37,7 @@ from rlnav.resources import MODELS_DIR
 from rlnav.runtime import atomic_write
 from rlnav.scenario import PAPER_SCENARIOS, ScenarioError, load_scenario, scenario_label
 from rlnav.control.plugin import PLUGINS
+from rlnav.sim import LIDAR_MODELS
 from rlnav.worlds.make import SPLITS
 from services.planner.suite import (SuiteError, default_cache, load_suite, markdown, paired, provenance, row,
                                     shortest_way, suite_worlds, worst_runs)
@@ -104,16 +105,16 @@ def _runs_of(scenario: str, runs: int | None) -> int | None:
 def evaluate(scenario: str, planner: str, model: str | None = None, runs: int | None = None, seed: int = 0,
              connect: list[str] | None = None, robot: str = "robot0", replan: bool = False,
              profile: str = "burger_sim", log_dir: Path | None = None, quiet: bool = False,
-             router: str | None = None, on_run=None) -> dict:
+             router: str | None = None, on_run=None, lidar_model: str = "analytic") -> dict:
     """Run the evaluation; returns the evaluation JSON as a dict."""
     return evaluate_worlds([scenario], planner, model, runs, seed, connect, robot, replan, profile, log_dir, quiet,
-                           router, on_run)[0]
+                           router, on_run, lidar_model)[0]
 
 
 def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None, runs: int | None = None,
                     seed: int = 0, connect: list[str] | None = None, robot: str = "robot0", replan: bool = False,
                     profile: str = "burger_sim", log_dir: Path | None = None, quiet: bool = False,
-                    router: str | None = None, on_run=None) -> list[dict]:
+                    router: str | None = None, on_run=None, lidar_model: str = "analytic") -> list[dict]:
     """``runs`` runs of each scenario with one sim process driving them in turn (``rlnav sim --scenario
     a,b,...``: run i on scenario i mod len(scenarios), seed seed + i) and one planner process, so a suite
     starts two processes, not two per world. Returns one evaluation JSON per scenario, in their order;
@@ -149,7 +150,8 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
             pargs.append("--replan" if replan else "--no-replan")
             kids.start("planner", rlnav_argv(*pargs), restart=False)
             kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n * len(scs)),
-                                         "--seed", str(seed), "--profile", profile, *common), restart=False)
+                                         "--seed", str(seed), "--profile", profile, "--lidar-model", lidar_model, *common),
+                       restart=False)
             steps = max(sc.time_limit for sc in scs) / 0.1
             budget = 30.0 + steps * 0.3          # wall seconds per run at worst (TEB on a busy machine)
             records: dict[str, list[dict]] = {name: [] for name in names}
@@ -308,6 +310,8 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=0, help="base seed: run i uses seed + i")
     p.add_argument("--json", default=None, metavar="OUT", help="write the evaluation JSON here")
     p.add_argument("--profile", default="burger_sim", help="robot profile")
+    p.add_argument("--lidar-model", default="analytic", choices=LIDAR_MODELS,
+                   help="the sim's lidar: analytic (closed form, within 1 mm of PyBullet's) or pybullet (rayTestBatch)")
     p.add_argument("--replan", action=argparse.BooleanOptionalAction, default=None,
                    help="the planner's global replanning on a costmap of the scan (default: as the scenario "
                         "file says, on unless it has 'replan: false')")
@@ -350,7 +354,8 @@ def run(args) -> int:
         bar.update()
     try:
         result = evaluate(args.scenario, args.planner, args.model, args.runs, args.seed, args.connect,
-                          args.robot, args.replan, args.profile, logs, quiet=True, on_run=on_run)
+                          args.robot, args.replan, args.profile, logs, quiet=True, on_run=on_run,
+                          lidar_model=args.lidar_model)
     except (EvalError, ScenarioError, ValueError, OSError) as e:
         bar.close()
         print(f"rlnav eval: {e}", file=sys.stderr)
@@ -388,7 +393,7 @@ def run_paper(args, logs) -> int:
                 try:
                     r = evaluate(row, planner, model, args.runs, args.seed, router=ep, robot=f"eval_{planner}_{row}",
                                  replan=args.replan, profile=args.profile, log_dir=logs,
-                                 quiet=True, on_run=lambda name, rec, p=planner: (
+                                 lidar_model=args.lidar_model, quiet=True, on_run=lambda name, rec, p=planner: (
                                      bar.write(run_line(name, p, rec), file=sys.stdout), bar.update()))
                 except EvalError as e:
                     print(f"rlnav eval --paper: {row} {planner}: {e}", file=sys.stderr)
@@ -450,7 +455,8 @@ def run_suite(args, logs: Path | None) -> int:
     walls = {path.stem: load_scenario(path).walls for _, path in worlds}
     families = [f for f in suite.families if any(fam == f for fam, _ in worlds)]
     config = {"suite": suite.name, "split": args.split, "families": families, "runs": runs,
-              "seed": args.seed, "profile": args.profile, "replan": args.replan, "planners": list(planners)}
+              "seed": args.seed, "profile": args.profile, "replan": args.replan, "planners": list(planners),
+              "lidar_model": args.lidar_model}
     # the worlds in sims of at most SIM_WORLDS each, the same for every planner: the same run seeds per world
     chunks = [worlds[i:i + SIM_WORLDS] for i in range(0, len(worlds), SIM_WORLDS)]
     results: dict[str, list[dict]] = {p: [] for p in planners}
@@ -468,7 +474,8 @@ def run_suite(args, logs: Path | None) -> int:
                 try:
                     got = evaluate_worlds([str(p) for _, p in chunk], planner, models.get(planner), runs,
                                           args.seed, router=ep, robot=f"suite_{planner}_{i}", replan=args.replan,
-                                          profile=args.profile, log_dir=logs, quiet=True, on_run=on_run)
+                                          profile=args.profile, log_dir=logs, quiet=True, on_run=on_run,
+                                          lidar_model=args.lidar_model)
                 except (EvalError, ScenarioError) as e:
                     bar.close()
                     print(f"rlnav eval --suite: {planner} on {chunk[0][1].stem}...: {e}", file=sys.stderr)

@@ -1,7 +1,7 @@
 """``rlnav bench sim`` and ``rlnav bench loop``: the simulator's figures.
 
-- sim: steps per second of one World (360-beam lidar, one box) in this process, and a cProfile
-  breakdown of where a step's time goes; then worlds of many bodies (generated ones with ``--family``
+- sim: steps per second of one World (360-beam lidar, one box) in this process with the sim's lidar
+  (the analytic one) and with PyBullet's, and a cProfile breakdown of where a step's time goes; then worlds of many bodies (generated ones with ``--family``
   and ``--seeds``, and a synthetic clutter field of ``--clutter`` boxes) with PyBullet's lidar and the
   analytic one, and what building a world costs (a new PyBullet client, another scenario loaded into
   one, a new run of the same scenario).
@@ -97,7 +97,7 @@ def _many_bodies(args, worlds: list, cmds, bar) -> None:
     for sc in worlds:
         world = World(sc, lidar=LidarConfig(beams=args.beams))
         n = len(sc.obstacles) + len(sc.walls)
-        for name, scan in (("PyBullet lidar", world.ranges), ("analytic lidar", world.analytic_ranges)):
+        for name, scan in (("PyBullet lidar", world.pybullet_ranges), ("analytic lidar", world.analytic_ranges)):
             rate = _stepping(world, cmds, scan)
             print(f"bench sim: {sc.name} ({n} bodies), {name}: {rate:,.0f} steps/s (target >= {MANY_TARGET:,} "
                   f"with {MANY_TARGET_BODIES} bodies)")
@@ -153,37 +153,43 @@ def run_sim(args) -> int:
     if args.clutter > 0:
         worlds.append(clutter_world(args.clutter))
     # the measurements: the summary, one scan, the profile; two lidars in each world, their builds
-    bar = progress(3 + 2 * len(worlds) + bool(worlds), "bench sim", unit="measurement")
+    bar = progress(4 + 2 * len(worlds) + bool(worlds), "bench sim", unit="measurement")
     world = World(load_scenario(args.scenario), lidar=LidarConfig(beams=args.beams))
     rng = np.random.default_rng(0)
     cmds = rng.uniform([0.0, -1.0], [1.0, 1.0], size=(max(args.steps, 200), 2))
 
-    def loop(n):
+    def loop(n, scan=world.ranges):
         world.reset(0)
         for i in range(n):
             if world.outcome is not None:
                 world.reset(i)
             world.step(*cmds[i])
-            world.ranges()
+            scan()
 
     loop(200)  # warm up
-    world.casts = 0
     t0 = time.perf_counter()
     loop(args.steps)
     dt = time.perf_counter() - t0
-    print(f"bench sim: {args.steps} steps ({args.beams}-beam lidar, {args.scenario}, random commands) in {dt:.2f} s "
-          f"= {args.steps / dt:,.0f} steps/s ({dt / args.steps * 1e3:.3f} ms/step); "
-          f"the box was in lidar range (rays cast) on {world.casts / args.steps:.0%} of steps "
+    print(f"bench sim: {args.steps} steps ({args.beams}-beam {world.lidar_model} lidar, {args.scenario}, random commands) "
+          f"in {dt:.2f} s = {args.steps / dt:,.0f} steps/s ({dt / args.steps * 1e3:.3f} ms/step) "
           f"(target >= {PAPER_TARGET:,} in the paper's worlds)")
+    bar.update()
+    world.casts = 0
+    t0 = time.perf_counter()
+    loop(args.steps, world.pybullet_ranges)
+    dt = time.perf_counter() - t0
+    print(f"bench sim: the same with PyBullet's lidar (rayTestBatch, the referee) {args.steps / dt:,.0f} steps/s; "
+          f"the box was in lidar range (rays cast) on {world.casts / args.steps:.0%} of steps")
     bar.update()
     # Worst case: the box always in range, every step casts its rays.
     world.reset(0)
     world.x, world.y = -1.5, 0.3
-    t0 = time.perf_counter()
-    for _ in range(args.steps):
-        world.ranges()
-    ray = (time.perf_counter() - t0) / args.steps
-    print(f"bench sim: one {args.beams}-beam scan with the box in range (rayTestBatch + numpy) {ray * 1e3:.3f} ms")
+    for name, scan in (("analytic", world.analytic_ranges), ("rayTestBatch + numpy", world.pybullet_ranges)):
+        t0 = time.perf_counter()
+        for _ in range(args.steps):
+            scan()
+        ray = (time.perf_counter() - t0) / args.steps
+        print(f"bench sim: one {args.beams}-beam scan with the box in range ({name}) {ray * 1e3:.3f} ms")
     bar.update()
     prof = cProfile.Profile()
     prof.enable()

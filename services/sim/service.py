@@ -33,7 +33,7 @@ from rlnav.runtime import stop_on_signals
 from rlnav.scenario import RunSetup, ScenarioError, load_scenario
 from rlnav.sim.run import CMD_TIMEOUT_S, RunRecorder
 from rlnav.sim.shared import SharedWorld
-from rlnav.sim.world import LidarConfig, Perturbation, StepInfo, World
+from rlnav.sim.world import LIDAR_MODELS, LidarConfig, Perturbation, StepInfo, World
 from rlnav.log import log
 
 REPUBLISH_S = 1.0          # plan and goal: 1 Hz (Zenoh does not latch)
@@ -376,11 +376,15 @@ def add_world_arguments(p) -> None:
     p.add_argument("--range-max", type=float, default=3.5, help="lidar maximum range (m)")
     p.add_argument("--lidar-noise", type=float, default=0.0, help="lidar range noise std (m)")
     p.add_argument("--lidar-dropout", type=float, default=0.0, help="probability of a dropped beam")
+    p.add_argument("--lidar-model", default="analytic", choices=LIDAR_MODELS,
+                   help="how the scan is cast: analytic (closed form against the boxes, within 1 mm of "
+                        "PyBullet's) or pybullet (rayTestBatch)")
 
 
 def world_from_args(args, scenario: str | None = None) -> World:
     sc = load_scenario(scenario or args.scenario)
-    return World(sc, get_profile(args.profile), lidar_from_args(args), dt=args.period, perturbation=Perturbation())
+    return World(sc, get_profile(args.profile), lidar_from_args(args), dt=args.period, perturbation=Perturbation(),
+                 lidar_model=args.lidar_model)
 
 
 def lidar_from_args(args) -> LidarConfig:
@@ -395,7 +399,7 @@ def shared_world_from_args(args) -> SharedWorld:
     if "," in args.scenario:
         raise ScenarioError("--robots: a shared world is one scenario, not a list")
     return SharedWorld(load_scenario(args.scenario), len(args.robots), get_profile(args.profile), lidar_from_args(args),
-                       dt=args.period, seed=args.seed)
+                       dt=args.period, seed=args.seed, lidar_model=args.lidar_model)
 
 
 def robot_list(text: str) -> list[str]:
