@@ -120,6 +120,9 @@ def _circle_boxes(x, y, r, g: np.ndarray) -> np.ndarray:
     return np.hypot(np.maximum(qx, 0.0), np.maximum(qy, 0.0)) + np.minimum(np.maximum(qx, qy), 0.0) - r
 
 
+_CORNER_U, _CORNER_V = np.array([1.0, 1.0, -1.0, -1.0]), np.array([1.0, -1.0, 1.0, -1.0])
+
+
 def _columns(size, position, yaw=0.0) -> list[float]:
     return [position[0], position[1], size[0] / 2.0, size[1] / 2.0, math.cos(yaw), math.sin(yaw)]
 
@@ -164,6 +167,7 @@ class World:
         self.beam_angles = -math.pi + self.angle_increment * np.arange(n)
         self._cos, self._sin = np.cos(self.beam_angles), np.sin(self.beam_angles)
         self.setup: RunSetup | None = None
+        self._reach_at = None           # the pose of the distances _reach keeps
         self._last_plan = None          # ((scenario, points, inflation), plan) of the last run
         self.casts = 0                  # ray batches actually cast (benchmarks report it)
         self.rng = np.random.default_rng(0)
@@ -284,6 +288,7 @@ class World:
         return [o.position(t) for o in self.setup.obstacles]
 
     def _place(self) -> None:
+        self._reach_at = None
         pb.resetBasePositionAndOrientation(self._robot, [self.x, self.y, self.profile.height / 2],
                                            pb.getQuaternionFromEuler([0, 0, self.yaw]),
                                            physicsClientId=self.client)
@@ -408,8 +413,16 @@ class World:
         """Distance from this robot's body to the nearest other robot, if it is within ``reach``."""
         return min((self._peer_distance(p, reach) for p in self._near_peers(reach)), default=math.inf)
 
+    def _reach(self) -> np.ndarray:
+        """From the robot's centre to each box and wall: contact, clearance and the lidar's cull all
+        ask for it, so it is computed once for each pose (``_place`` forgets it as the boxes move)."""
+        if self._reach_at != (self.x, self.y):
+            self._reach_at, self._reach_d = (self.x, self.y), _circle_boxes(self.x, self.y, 0.0, self._geo)
+        return self._reach_d
+
     def _distances(self) -> np.ndarray:
-        return _circle_boxes(self.x, self.y, self.profile.radius, self._geo)
+        """From the robot's disc to each box and wall (``_circle_boxes`` subtracts the radius last too)."""
+        return self._reach() - self.profile.radius
 
     def _clearance(self) -> float:
         """Distance from the robot's body to the nearest box, wall or other robot."""
@@ -476,25 +489,31 @@ class World:
             self._cast(cast, r, hit)
         return L.measure(r, hit, self.rng)
 
-    def _sectors(self, geo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _sectors(self, geo: np.ndarray | None = None, reach: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The bodies a beam can meet and the beams each can: body ``i`` of ``near`` (rows of ``geo``,
         default every body the lidar may meet) can be met by
         the beams ``lo[i]`` to ``lo[i] + width[i] - 1`` (mod the beam count), those within the angle
         its corners span (the box grown by a millimetre) widened by a beam either side; every beam
-        where the box holds the lidar."""
+        where the box holds the lidar. ``reach``: the distances from the lidar to ``geo``'s bodies, if known."""
         L, n = self.lidar, self.lidar.beams
-        geo = self._seen_geo() if geo is None else geo
-        near = np.flatnonzero(_circle_boxes(self.x, self.y, 0.0, geo) <= L.range_max + 1e-3)
-        cx, cy, hx, hy, c, s = geo[near].T
-        hx, hy = hx + 1e-3, hy + 1e-3
-        px, py = cx - self.x, cy - self.y
+        if geo is None:
+            geo = self._seen_geo()
+            reach = None if self.peers else self._reach()
+        if reach is None:
+            reach = _circle_boxes(self.x, self.y, 0.0, geo)
+        near = np.flatnonzero(reach <= L.range_max + 1e-3)
+        g = geo[near]
+        px, py = g[:, 0] - self.x, g[:, 1] - self.y
+        hx, hy, c, s = g[:, 2:3] + 1e-3, g[:, 3:4] + 1e-3, g[:, 4:5], g[:, 5:6]
+        u, v = hx * _CORNER_U, hy * _CORNER_V                          # the four corners, one row a body
         centre = np.arctan2(py, px)
-        corners = [(px + c * u - s * v, py + s * u + c * v) for u, v in ((hx, hy), (hx, -hy), (-hx, hy), (-hx, -hy))]
-        rel = np.array([np.arctan2(y, x) - centre for x, y in corners])
+        rel = np.arctan2(py[:, None] + s * u + c * v, px[:, None] + c * u - s * v) - centre[:, None]
         rel = (rel + np.pi) % (2.0 * np.pi) - np.pi                   # each corner's angle from the centre's
-        start = centre + rel.min(axis=0) - self.yaw - self.beam_angles[0]
+        low, high = rel.min(axis=1), rel.max(axis=1)
+        start = centre + low - self.yaw - self.beam_angles[0]
         lo = (np.floor(start / self.angle_increment).astype(int) - 1) % n
-        width = np.ceil(np.ptp(rel, axis=0) / self.angle_increment).astype(int) + 3
+        width = np.ceil((high - low) / self.angle_increment).astype(int) + 3
+        hx, hy, c, s = hx[:, 0], hy[:, 0], c[:, 0], s[:, 0]
         holds = (np.abs(c * px + s * py) <= hx) & (np.abs(-s * px + c * py) <= hy)
         width[holds | (width > n)] = n
         return near, lo, width
@@ -534,9 +553,9 @@ class World:
         cuts, each cast only by the beams that can meet it, with the same noise and dropout. Another
         robot (a cylinder or a prism, not a box) is left to PyBullet: the beams that can meet it are
         cast by ``rayTestBatch``, whose answer for them counts every body."""
-        L = self.lidar
-        geo = self._geo if self._seen_rows is None else self._geo[self._seen_rows]
-        near, lo, width = self._sectors(geo)
+        L, rows = self.lidar, self._seen_rows
+        geo, reach = (self._geo, self._reach()) if rows is None else (self._geo[rows], self._reach()[rows])
+        near, lo, width = self._sectors(geo, reach)
         body = np.repeat(near, width)
         beam = (np.repeat(lo, width) + np.arange(len(body)) - np.repeat(np.cumsum(width) - width, width)) % L.beams
         c, s = math.cos(self.yaw), math.sin(self.yaw)
