@@ -6,8 +6,10 @@
   analytic one, and what building a world costs (a new PyBullet client, another scenario loaded into
   one, a new run of the same scenario).
 - loop: the lockstep loop between a real ``rlnav sim --lockstep`` process and this process as the
-  client (each scan answered with a cmd_vel), peer to peer and through a router; then the real-time
-  latency from a scan's publication to the cmd_vel's arrival, between two processes.
+  client (each scan answered with a cmd_vel), peer to peer and through a router, against its floor
+  measured in the same run (the sim's step alone plus a bare zenoh-python round trip in a tight loop
+  through the same router); then the real-time latency from a scan's publication to the cmd_vel's
+  arrival between two processes, rlnav's echo against a bare one that replies from its callback.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from rlnav.protocol import RobotKeys
 
 
 PAPER_TARGET, MANY_TARGET = 3000, 1000     # steps/s: the paper's worlds, a world of 250 bodies
+PING, PONG = "bench/floor/ping", "bench/floor/pong"     # the bare round trip's keys
 MANY_TARGET_BODIES = 250
 
 
@@ -258,8 +261,71 @@ def _lockstep_client(bus: Bus, steps: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def _sim_step_ms(steps: int) -> float:
+    """The floor's first part: one step of the lockstep's world (scn1c, the client's command) and its
+    scan in this process, resets outside the clock."""
+    from rlnav.scenario import load_scenario
+    from rlnav.sim.world import World
+    world = World(load_scenario("scn1c"))
+    rate = _stepping(world, [(0.3, 0.2)] * steps, world.ranges)
+    world.close()
+    return 1e3 / rate
+
+
+def _bare_session(ep: str, mode: str = "client"):
+    import zenoh
+    from rlnav.bus import make_config
+    return zenoh.open(make_config(connect=[ep], mode=mode))
+
+
+def _bare_round_trips(ep: str, n: int) -> np.ndarray:
+    """The floor's second part: a bare zenoh-python ping-pong in a tight loop through ``ep``: a scan's
+    payload out, a twist's back (the pong process replies from its subscriber callback)."""
+    import queue
+    import zenoh
+    session = _bare_session(ep)
+    try:
+        got: queue.SimpleQueue = queue.SimpleQueue()
+        sub = session.declare_subscriber(PONG, lambda sample: got.put(None))
+        pub = session.declare_publisher(PING, express=True, congestion_control=zenoh.CongestionControl.DROP)
+        payload = msg.encode_scan(msg.Scan(0.0, -np.pi, np.pi / 180, 0.12, 3.5, np.full(360, 2.0, dtype=np.float32)))
+        end = time.monotonic() + 20
+        while time.monotonic() < end:         # until the pong answers
+            pub.put(payload)
+            try:
+                got.get(timeout=0.2)
+                break
+            except queue.Empty:
+                pass
+        out = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            pub.put(payload)
+            try:
+                got.get(timeout=1.0)
+            except queue.Empty:
+                continue
+            out.append(time.perf_counter() - t0)
+        sub.undeclare()
+        return np.array(out)
+    finally:
+        session.close()
+
+
+def _pong(ep: str, inbound: str, outbound: str, mode: str = "client") -> None:
+    """The bare reply: each sample on ``inbound`` answered with a twist on ``outbound`` from the
+    subscriber callback itself, no decoding, no queue."""
+    import zenoh
+    session = _bare_session(ep, mode)
+    pub = session.declare_publisher(outbound, express=True, congestion_control=zenoh.CongestionControl.DROP)
+    reply = msg.encode_twist(msg.Twist(0.2, 0.0))
+    sub = session.declare_subscriber(inbound, lambda sample: pub.put(reply))  # noqa: F841 (kept alive)
+    while True:
+        time.sleep(1.0)
+
+
 def run_loop(args) -> int:
-    bar = progress(4, "bench loop", unit="measurement")
+    bar = progress(7, "bench loop", unit="measurement")
     # Peer to peer: the sim listens, this client connects to it directly (no router).
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -287,13 +353,30 @@ def run_loop(args) -> int:
             _kill(sim)
         print(f"bench loop: lockstep via router     {via:,.0f} steps/s (target >= 500)")
         bar.update()
-        # Real time: scans published faster than 10 Hz; an echo process answers each with a cmd_vel.
-        echo = _spawn("services.sim.bench", "echo", rep)
+        # The floor, in the same run: the sim's step alone, and a bare round trip through the same router.
+        step_ms = _sim_step_ms(args.steps)
+        bar.update()
+        pong = _spawn("services.sim.bench", "pong", rep, PING, PONG)
         try:
-            via_lat = _latency(rep, args.scans, args.rate)
-            bar.update()
+            rtt_ms = float(np.median(_bare_round_trips(rep, args.steps))) * 1e3
         finally:
-            _kill(echo)
+            _kill(pong)
+        bar.update()
+        floor = 1e3 / (step_ms + rtt_ms)
+        print(f"bench loop: floor via router        {floor:,.0f} steps/s (the sim's step {step_ms:.3f} ms + a bare "
+              f"round trip {rtt_ms:.3f} ms, median in a tight loop); lockstep takes {floor / via:.2f}x the floor's "
+              f"time per step (target <= 1.15)")
+        # Real time: scans published faster than 10 Hz; an echo process answers each with a cmd_vel, rlnav's
+        # (decode, then put from the service's thread) and the bare one (put from the callback).
+        lat = {}
+        for name, argv in (("via router", ("echo", rep)), ("bare via router", ("pong", rep, RobotKeys("bench").scan,
+                                                                               RobotKeys("bench").cmd_vel))):
+            echo = _spawn("services.sim.bench", *argv)
+            try:
+                lat[name] = _latency(rep, args.scans, args.rate)
+                bar.update()
+            finally:
+                _kill(echo)
     finally:
         _kill(router)
     # The same peer to peer: the echo listens, this process connects to it.
@@ -307,10 +390,14 @@ def run_loop(args) -> int:
     finally:
         _kill(echo)
     bar.close()
-    for name, lat in (("via router", via_lat), ("peer to peer", p2p_lat)):
-        p50, p99 = np.percentile(lat, [50, 99]) * 1e3
-        print(f"bench loop: real-time scan -> cmd_vel latency over {len(lat)} scans at {args.rate:.0f} Hz, "
+    lat["peer to peer"] = p2p_lat
+    for name in ("via router", "peer to peer"):
+        p50, p99 = np.percentile(lat[name], [50, 99]) * 1e3
+        print(f"bench loop: real-time scan -> cmd_vel latency over {len(lat[name])} scans at {args.rate:.0f} Hz, "
               f"{name}: p50 {p50:.3f} ms, p99 {p99:.3f} ms (target p99 < 2 ms)")
+    b50, b99 = np.percentile(lat["bare via router"], [50, 99]) * 1e3
+    print(f"bench loop: the bare ping-pong via router at {args.rate:.0f} Hz (reply from the callback): p50 {b50:.3f} ms, "
+          f"p99 {b99:.3f} ms; rlnav's p99 is {np.percentile(lat['via router'], 99) * 1e3 / b99:.2f}x it (target <= 1.15)")
     return 0
 
 
@@ -356,6 +443,6 @@ def _echo(ep: str, mode: str = "client") -> None:
 
 add_arguments, run = add_sim_arguments, run_sim
 
-if __name__ == "__main__" and sys.argv[1:2] == ["echo"]:
+if __name__ == "__main__" and sys.argv[1:2] in (["echo"], ["pong"]):
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
-    _echo(sys.argv[2], *sys.argv[3:4])
+    (_echo if sys.argv[1] == "echo" else _pong)(*sys.argv[2:])
