@@ -124,6 +124,30 @@ def test_slowdown_zone_caps_speed_to_what_can_still_stop():
     assert safety_limit(-0.1, scan_with([(-0.14, 0.0)]), P, p) == (0.0, "safety_stop")
 
 
+def test_the_maps_edge_is_a_zone_the_robot_cannot_cross(reckless):
+    """With the map's bounds, the edge stops and slows the robot as a return would (its centre never
+    crosses it), ahead or behind, while it may still turn in place; without them nothing changes."""
+    p, empty = CoreParams(), scan_with([])
+    box = ((0.0, -2.0), (6.0, 2.0))
+    assert safety_limit(1.0, empty, P, p, (5.97, 0.0, 0.0), box) == (0.0, "safety_stop")
+    v, zone = safety_limit(1.0, empty, P, p, (5.8, 0.0, 0.0), box)
+    assert zone == "slowdown" and v * p.control_period + v * v / (2 * P.max_acc_v) <= 0.2 - p.stop_distance + 1e-9
+    assert safety_limit(1.0, empty, P, p, (5.97, 0.0, math.pi), box) == (1.0, "ok")       # heading inward
+    assert safety_limit(-0.2, empty, P, p, (0.02, 0.0, 0.0), box) == (0.0, "safety_stop")  # backing out
+    assert safety_limit(1.0, empty, P, p, (3.0, 1.97, math.pi / 2 - 0.3), box)[1] == "safety_stop"
+    assert safety_limit(1.0, empty, P, p, (5.97, 0.0, 0.0), None) == (1.0, "ok")
+    # the nearer of the edge and a return decides
+    assert safety_limit(1.0, scan_with([(P.radius + 0.02, 0.0)]), P, p, (3.0, 0.0, 0.0), box) == (0.0, "safety_stop")
+    # in the core: the bounds of the run, a reckless plugin at the edge turns but does not leave
+    c = PlannerCore(reckless, P, params={"w": 1.5}, core_params={"smoother": False})
+    c.set_plan(PLAN)
+    c.set_bounds(box)
+    v, w, st = c.compute(0.0, (5.97, 1.0, 0.0), (0, 0), empty)
+    assert (v, w, st) == (0.0, 1.5, "safety_stop")
+    c.set_bounds(None)
+    assert c.compute(0.1, (5.97, 1.0, 0.0), (0, 0), empty)[2] == "driving"
+
+
 def test_estop_wins_and_releases(reckless):
     c = PlannerCore(reckless, P, core_params={"smoother": False})
     c.set_plan(PLAN)

@@ -146,30 +146,35 @@ class VelocitySmoother:
         return min(max(v, lv - dv), lv + dv), min(max(w, lw - dw), lw + dw)
 
 
-def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams) -> tuple[float, str]:
+def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams, pose=None,
+                 bounds=None) -> tuple[float, str]:
     """Collision-monitor zones on the raw scan: the corridor the body sweeps straight ahead (behind
     when reversing). A return within ``stop_distance`` of the body stops the robot; farther, the speed
     is capped to what can still stop before the stop zone at the profile's deceleration, one control
     period of latency included. Turning in place is never limited (for a circle it sweeps nothing new;
-    a polygon footprint's corners sweep its circumscribed circle, which the plugins keep clear)."""
+    a polygon footprint's corners sweep its circumscribed circle, which the plugins keep clear).
+    With the map's ``bounds`` and the robot's ``pose``, the map's edge is a zone too (as a costmap's
+    outside is lethal): the base's centre is kept from crossing it, the way it would go straight on."""
     if v == 0.0:
         return 0.0, "ok"
+    gap = _edge_gap(pose, bounds, v > 0) if bounds is not None and pose is not None else math.inf
     pts = scan_points_robot(scan, max_range=p.zone_length + profile.radius)
     if len(pts) == 0:
-        return v, "ok"
-    if profile.footprint:
-        gap = _polygon_gap(pts, np.asarray(profile.footprint, dtype=float), v > 0, p.zone_margin)
-        if gap is None:
-            return v, "ok"
+        pass
+    elif profile.footprint:
+        body = _polygon_gap(pts, np.asarray(profile.footprint, dtype=float), v > 0, p.zone_margin)
+        if body is not None:
+            gap = min(gap, float(body.min()))
     else:
         fwd = pts[:, 0] if v > 0 else -pts[:, 0]
         half = profile.radius + p.zone_margin
         inside = (fwd > 0) & (np.abs(pts[:, 1]) < half)
-        if not inside.any():
-            return v, "ok"
-        r2 = profile.radius ** 2
-        gap = fwd[inside] - np.sqrt(np.maximum(r2 - pts[inside, 1] ** 2, 0.0))
-    d = float(gap.min()) - p.stop_distance
+        if inside.any():
+            r2 = profile.radius ** 2
+            gap = min(gap, float((fwd[inside] - np.sqrt(np.maximum(r2 - pts[inside, 1] ** 2, 0.0))).min()))
+    if gap == math.inf:
+        return v, "ok"
+    d = gap - p.stop_distance
     if d <= 0.0:
         return 0.0, "safety_stop"
     a, dt = profile.max_acc_v, p.control_period
@@ -177,6 +182,26 @@ def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams) -> 
     if abs(v) > vmax:
         return math.copysign(vmax, v), "slowdown"
     return v, "ok"
+
+
+def _edge_gap(pose, bounds, forward: bool) -> float:
+    """How far the base's centre can go straight ahead (behind) before it leaves ``bounds``, the
+    map's ((x0, y0), (x1, y1)); 0 once outside."""
+    x, y, yaw = map(float, pose)
+    (x0, y0), (x1, y1) = bounds
+    if not (x0 <= x <= x1 and y0 <= y <= y1):
+        return 0.0
+    dx, dy = (math.cos(yaw), math.sin(yaw)) if forward else (-math.cos(yaw), -math.sin(yaw))
+    t = math.inf
+    if dx > 1e-12:
+        t = (x1 - x) / dx
+    elif dx < -1e-12:
+        t = (x0 - x) / dx
+    if dy > 1e-12:
+        t = min(t, (y1 - y) / dy)
+    elif dy < -1e-12:
+        t = min(t, (y0 - y) / dy)
+    return t
 
 
 def _polygon_gap(pts: np.ndarray, poly: np.ndarray, forward: bool, margin: float) -> np.ndarray | None:
@@ -213,6 +238,7 @@ class PlannerCore:
         self.estop = False
         self.plan: np.ndarray | None = None
         self.goals: list = []
+        self.bounds = None                  # the map's extent ((x0, y0), (x1, y1)), where one is known
         self.plugin_errors = 0
         self.last_error = ""
         self.status = "idle"
@@ -239,6 +265,11 @@ class PlannerCore:
             raise ValueError("empty plan")
         self.plan = pts
         self.plugin.set_plan(pts, self.goals[self.goal_checker.index:])
+
+    def set_bounds(self, bounds) -> None:
+        """The map's extent ((x0, y0), (x1, y1)), which the safety layer keeps the robot inside; None:
+        no map, no edge."""
+        self.bounds = None if bounds is None else tuple(tuple(map(float, b)) for b in bounds)
 
     def clear_plan(self) -> None:
         """No plan and no goals (a cancelled goal): the robot stops and waits, ``idle``."""
@@ -334,7 +365,7 @@ class PlannerCore:
         v, w = self.profile.clamp(v, w)
         if self.p.smoother:
             v, w = self.smoother(v, w)
-        v, zone = safety_limit(v, scan, self.profile, self.p)
+        v, zone = safety_limit(v, scan, self.profile, self.p, (x, y, yaw), self.bounds)
         if zone != "ok":
             status = zone
         self.smoother.last = (v, w)

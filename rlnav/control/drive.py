@@ -101,6 +101,7 @@ def drive(core: PlannerCore, robot: Robot, seed: int, max_steps: int | None = No
     robot.reset(seed)
     world = robot.world
     core.set_plan(world.plan, world.goals)
+    core.set_bounds(world.scenario.bounds)
     steps = int(max_steps or round(world.scenario.time_limit / world.dt) + 1)
     statuses: dict[str, int] = {}
     xy = [(world.x, world.y)]

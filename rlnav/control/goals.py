@@ -133,6 +133,7 @@ class GoalHandler:
     def _enter(self, start: RunStart) -> None:
         self.run = start
         self._follow(start.plan, start.goals)
+        self.core.set_bounds(start.bounds)
         self.replanner.set_map(start.bounds, start.walls)
 
     def _follow(self, plan: np.ndarray, goals) -> None:

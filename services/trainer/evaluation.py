@@ -56,6 +56,7 @@ class Evaluator:
 
             def reset():
                 core.set_plan(env.world.plan, env.world.goals)
+                core.set_bounds(env.scenario.bounds)
 
             def command():
                 if env.replanned:          # the env replans as the planner's goal handler does
