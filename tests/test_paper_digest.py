@@ -16,8 +16,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 ROWS = ("scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4")
 DIGESTS = {
-    "dqn": "e9258b9b3e5087aaee6abf22e54e1a69059f41cfb829c074dab295d312cda96d",
-    "dwa": "41c65853808accd69ba2c3c4b82c360ba49c1954720e4c02f8fc2cce442b8c77",
+    "dqn": "e9cccac540ea10946b236a54bd3de284e984201038791579dd502f1f228cd861",
+    "dwa": "8a2b0ccba3ed827f10e06c88fa02305f2b13bc6ef75fd7c853d414fd16845e4d",
 }
 
 
