@@ -23,7 +23,7 @@ def test_bench_loop_prints_the_lockstep_its_floor_and_the_ratios():
     floor = figure(r"floor via router +([\d,]+) steps/s", out)
     step = figure(r"the sim's step ([\d.]+) ms", out)
     rtt = figure(r"a bare round trip ([\d.]+) ms", out)
-    assert abs(1e3 / (step + rtt) - floor) <= 1.0
+    assert abs(1e3 / (step + rtt) - floor) <= 0.005 * floor      # the printed figures are rounded
     assert abs(figure(r"lockstep takes ([\d.]+)x the floor's time", out) - floor / via) <= 0.01
     bare = figure(r"bare ping-pong via router at 200 Hz \(reply from the callback\): p50 [\d.]+ ms, p99 ([\d.]+) ms", out)
     ours = figure(r"latency over \d+ scans at 200 Hz, via router: p50 [\d.]+ ms, p99 ([\d.]+) ms", out)
