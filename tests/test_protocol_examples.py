@@ -28,12 +28,6 @@ def latest(bus: Bus, key: str):
     return got[0][1] if got else None
 
 
-def status(bus: Bus) -> dict | None:
-    box = bus.inbox("rlnav/robot0/sim/status", maxsize=4)
-    item = box.get(timeout=3.0)
-    return msg.unpack(item[1]) if item else None
-
-
 @pytest.mark.parametrize("lockstep", [False, True], ids=["real-time", "lockstep"])
 def test_the_documented_client_drives_the_sim(procs, router, lockstep):
     code = EXAMPLES[1] if lockstep else EXAMPLES[0]
@@ -41,12 +35,19 @@ def test_the_documented_client_drives_the_sim(procs, router, lockstep):
     client = start_example(code, router)
     try:
         with Bus(connect=[router]) as bus:
+            statuses = bus.inbox("rlnav/robot0/sim/status", maxsize=64)
             if lockstep:
                 # the sim steps only on its commands: 200 steps are 20 s of simulated time
                 assert wait_for(lambda: (o := latest(bus, "rlnav/robot0/odom")) is not None
                                 and msg.decode_odom(o).stamp >= 20.0, timeout=60), client.poll()
-                st = status(bus)
-                assert st is not None and st["lockstep"] and st["steps"] >= 200
+                st = {}
+
+                def stepped() -> bool:          # the sim's 1 Hz status, the newest kept
+                    for _, payload in statuses.drain():
+                        st.update(msg.unpack(payload))
+                    return st.get("steps", 0) >= 200
+                assert wait_for(stepped, timeout=30), st
+                assert st["lockstep"]
                 assert st["ignored_cmds"] <= 10         # repeats only after a second without a state (a busy machine)
             else:
                 assert wait_for(lambda: (o := latest(bus, "rlnav/robot0/odom")) is not None

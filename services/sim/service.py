@@ -53,6 +53,7 @@ class SimNode:
         self.clock = 0.0            # simulated seconds since this process started (lockstep stamps)
         self.lockstep = False
         self._last_plan_pub = -math.inf
+        self._last_status_pub = -math.inf
         self._goal_box = bus.inbox(self.keys.goal, maxsize=4, remote_only=True)
         self.state_stamp: float | None = None    # the stamp of the latest odom and scan
         self.ignored_cmds = 0                    # lockstep: commands for another state than the latest
@@ -86,8 +87,13 @@ class SimNode:
         self.bus.put(self.keys.truth, msg.pack({**self.world.truth(), "stamp": st}))
 
     def maybe_republish(self) -> None:
-        if time.monotonic() - self._last_plan_pub >= REPUBLISH_S:
+        now = time.monotonic()
+        if now - self._last_plan_pub >= REPUBLISH_S:
             self.publish_plan_goal()
+        # the status on a clock of its own: a fast lockstep starts runs (and publishes their plans)
+        # more often than once a second, which must not silence it
+        if now - self._last_status_pub >= REPUBLISH_S:
+            self._last_status_pub = now
             self.bus.put(self.keys.sim_status,
                          msg.pack({"dropped": dict(self.bus.dropped), "steps": self.steps, "run": self.run_index,
                                    "lockstep": self.lockstep, "scenario": self.world.scenario.name,
