@@ -77,17 +77,25 @@ def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
         scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
         status = bus.inbox("rlnav/robot0/sim/status", maxsize=4)
         procs.start("sim", "--scenario", "scn1b", "--lockstep", "--connect", router)
-        assert scans.get(timeout=30) is not None
+        first = scans.get(timeout=30)
+        assert first is not None
         for bad in (b"garbage", m.pack([1, 2]), m.pack({"linear": {"x": "a"}, "angular": {"z": 0}})):
             bus.put(keys.cmd_vel, bad)
-        # then commands as a lockstep client sends them, one per state: each still steps the sim
-        # (commands that arrive together while the sim steps may count as one on a loaded machine)
-        got = []
-        for cmd in [m.Twist(float("inf"), 0.0)] + [m.Twist(0.5, 0.0)] * 5:    # inf stops, still a step
-            bus.put(keys.cmd_vel, m.encode_twist(cmd))
-            it = scans.get(timeout=10)
-            assert it is not None
-            got.append(m.decode_scan(it[1]).stamp)
+        # then commands as a lockstep client sends them: each answers the latest state by its stamp, and
+        # is sent again when no new state comes (a command is best effort: a loaded machine may lose one)
+        got, stamp = [], m.decode_scan(first[1]).stamp
+        for v in [float("inf")] + [0.5] * 5:                                 # inf stops, still a step
+            payload = m.encode_twist(m.Twist(v, 0.0, stamp=stamp))
+            end = time.time() + 20
+            while time.time() < end:
+                bus.put(keys.cmd_vel, payload)
+                it = scans.get(timeout=1.0)
+                if it is not None and m.decode_scan(it[1]).stamp != stamp:
+                    break
+            else:
+                raise AssertionError(f"no state after the one stamped {stamp}")
+            stamp = m.decode_scan(it[1]).stamp
+            got.append(stamp)
         assert len(set(got)) == 6
         end = time.time() + 5
         while time.time() < end:
