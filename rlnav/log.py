@@ -54,8 +54,23 @@ def progress(total: int | None, desc: str, unit: str = "run"):
     """A bar of ``unit`` with its ETA on stderr (rlnav eval's runs, rlnav bench's measurements); the
     lines and tables stay on stdout."""
     from tqdm import tqdm
+
+    class Bar(tqdm):
+        """A line written above the bar (``bar.write``) shows it before its delay is up, unseen by
+        tqdm's close, which would leave it on an old count: a bar that was shown ends on its last."""
+        shown = False
+
+        def display(self, *args, **kwargs):
+            self.shown = True
+            return super().display(*args, **kwargs)
+
+        def close(self):
+            if self.shown and not self.disable:
+                self.last_print_t = max(self.last_print_t, self.start_t + self.delay)   # as if after it
+            super().close()
+
     # shown after a second, so a refusal stays the one line it is
-    return tqdm(total=total, unit=unit, desc=desc, dynamic_ncols=True, file=sys.stderr, delay=1.0)
+    return Bar(total=total, unit=unit, desc=desc, dynamic_ncols=True, file=sys.stderr, delay=1.0)
 
 
 log = logging.getLogger("rlnav")

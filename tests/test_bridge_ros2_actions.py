@@ -277,6 +277,7 @@ def test_nav2_actions_goals_rejections_preemption_cancel(procs, router, layout_n
         assert follow.send(10, follow_path_goal(path))
         assert wait_for(lambda: out["plan"] and len(msg.decode_path(out["plan"][-1][0]).points) == 3)
         np.testing.assert_allclose(msg.decode_path(out["plan"][-1][0]).points, path)
+        assert wait_for(lambda: out["goal"])                   # its own sample, which may come second
         assert msg.decode_goal(out["goal"][-1][0]).x == pytest.approx(2.0)
         assert wait_for(lambda: follow.feedback and status_of(follow, 10) == 2)      # EXECUTING
         fb = follow.feedback[-1]

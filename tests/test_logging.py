@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from rlnav import __version__
-from rlnav.log import ENV, log, setup
+from rlnav.log import ENV, log, progress, setup
 from tests.conftest import REPO, RLNAV, free_port, wait_port
 from tests.test_planner_eval import SHORT
 
@@ -76,6 +76,22 @@ def test_eval_shows_a_bar_with_an_eta(tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     assert "2/2 [" in p.stderr and "<" in p.stderr          # n/N [elapsed<eta, rate]
     assert "short_test dwa run 1 seed 1: reached" in p.stdout and "2/2" in p.stdout
+
+
+def test_a_bar_shown_by_a_line_written_above_it_ends_on_its_last_count(capsys):
+    # runs faster than the bar's one-second delay: tqdm's close alone would leave "1/2" on screen
+    bar = progress(2, "fast")
+    for i in (1, 2):
+        bar.write(f"run {i}", file=sys.stdout)
+        bar.update()
+    bar.close()
+    quiet = progress(2, "quiet")
+    quiet.update(2)
+    quiet.close()
+    out, err = capsys.readouterr()
+    assert out == "run 1\nrun 2\n"
+    assert "fast: 100%" in err.rstrip().split("\r")[-1]          # the last thing drawn: the final count
+    assert "quiet" not in err                      # never shown, so nothing to end
 
 
 def test_bench_shows_a_bar_of_its_measurements_with_an_eta(tmp_path):

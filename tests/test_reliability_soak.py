@@ -23,17 +23,23 @@ _BUFFER_RSS = """
 import json, sys
 from rlnav.agent import replay
 
-def rss_mib():
+def rss_mib():       # anonymous memory: the code pages a first call touches are not the buffer's
     for line in open("/proc/self/status"):
-        if line.startswith("VmRSS:"):
+        if line.startswith("RssAnon:"):
             return int(line.split()[1]) / 1024.0
+
+def add():
+    buf.add([0.5] * 30, 1, 0.1, [0.5] * 30, False, 0.99)
 
 before = rss_mib()
 buf = getattr(replay, sys.argv[1])(50_000, 30)
 made = rss_mib()
-for i in range(buf.capacity):
-    buf.add([0.5] * 30, 1, 0.1, [0.5] * 30, False, 0.99)
-print(json.dumps([made - before, rss_mib() - made]))
+for i in range(100):        # the first calls' own allocations, not the buffer's
+    add()
+warm = rss_mib()
+for i in range(buf.capacity - 100):
+    add()
+print(json.dumps([made - before, rss_mib() - warm]))
 """
 
 

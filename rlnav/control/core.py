@@ -159,13 +159,11 @@ def safety_limit(v: float, scan: Scan, profile: RobotProfile, p: CoreParams, pos
         return 0.0, "ok"
     gap = _edge_gap(pose, bounds, v > 0) if bounds is not None and pose is not None else math.inf
     pts = scan_points_robot(scan, max_range=p.zone_length + profile.radius)
-    if len(pts) == 0:
-        pass
-    elif profile.footprint:
+    if len(pts) and profile.footprint:
         body = _polygon_gap(pts, np.asarray(profile.footprint, dtype=float), v > 0, p.zone_margin)
         if body is not None:
             gap = min(gap, float(body.min()))
-    else:
+    elif len(pts):
         fwd = pts[:, 0] if v > 0 else -pts[:, 0]
         half = profile.radius + p.zone_margin
         inside = (fwd > 0) & (np.abs(pts[:, 1]) < half)

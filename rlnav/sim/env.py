@@ -45,7 +45,7 @@ from rlnav.control.costmap import Replanner
 from rlnav.profile import get_profile
 from rlnav.scenario import Scenario, load_scenario
 from rlnav.sim.run import RunRecorder
-from rlnav.sim.world import LIDAR_MODELS, LidarConfig, Perturbation, World
+from rlnav.sim.world import LidarConfig, Perturbation, World
 from rlnav.worlds.make import SPLITS, parse_generated, world_scenario
 
 ENV_ID = "rlnav/Navigation-v0"
@@ -125,8 +125,6 @@ class NavCore:
 
     def __init__(self, config: EnvConfig | None = None, scenario: Scenario | None = None):
         self.cfg = cfg = config or EnvConfig()
-        if cfg.lidar_model not in LIDAR_MODELS:
-            raise ValueError(f"lidar_model must be one of {', '.join(LIDAR_MODELS)}, got {cfg.lidar_model!r}")
         self.profile = get_profile(cfg.profile)
         self.world: World | None = None
         if scenario is not None:

@@ -157,7 +157,6 @@ class World:
             if scenario.obstacles or scenario.walls != host.scenario.walls:
                 raise ValueError("a robot sharing a world takes its host's walls and no boxes of its own")
             self.client, self._shapes, self._walls, self._wall_geo = host.client, host._shapes, host._walls, host._wall_geo
-            self._wall_heights = host._wall_heights
             self.scenario = scenario
         self._robot = pb.createMultiBody(
             baseMass=0.0, physicsClientId=self.client, baseCollisionShapeIndex=self._robot_shape(profile),
@@ -193,7 +192,6 @@ class World:
         self.scenario = scenario
         self._walls = [self._box(w.size, w.position, w.yaw) for w in scenario.walls]
         self._wall_geo = np.array([_columns(w.size, w.position, w.yaw) for w in scenario.walls]).reshape(-1, 6)
-        self._wall_heights = [w.size[2] for w in scenario.walls]
         self.setup = None
 
     def _box(self, size, position, yaw=0.0) -> int:
@@ -241,7 +239,7 @@ class World:
         self._geo = np.vstack([np.array([_columns(o.size, o.start) for o in obstacles]).reshape(-1, 6),
                                self._wall_geo])
         # the rows the lidar's plane cuts (a body lower than the lidar is felt, never seen); None: all
-        heights = np.array([o.size[2] for o in obstacles] + self._wall_heights, dtype=float)
+        heights = np.array([o.size[2] for o in obstacles] + [w.size[2] for w in self.scenario.walls], dtype=float)
         low = heights <= self.base_profile.lidar_height
         self._seen_rows = np.flatnonzero(~low) if low.any() else None
         lo, hi = self.perturb.limit_scale
