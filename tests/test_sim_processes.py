@@ -77,7 +77,9 @@ def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
         scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
         status = bus.inbox("rlnav/robot0/sim/status", maxsize=4)
         procs.start("sim", "--scenario", "scn1b", "--lockstep", "--connect", router)
-        first = scans.get(timeout=30)
+        first, end = None, time.time() + 30
+        while first is None and time.time() < end:      # the first state went out before we were known: ask
+            first = scans.get(timeout=0.5) or next(iter(bus.get_latest(keys.scan, timeout=0.5)), None)
         assert first is not None
         for bad in (b"garbage", m.pack([1, 2]), m.pack({"linear": {"x": "a"}, "angular": {"z": 0}})):
             bus.put(keys.cmd_vel, bad)
@@ -89,7 +91,7 @@ def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
             end = time.time() + 20
             while time.time() < end:
                 bus.put(keys.cmd_vel, payload)
-                it = scans.get(timeout=1.0)
+                it = scans.get(timeout=1.0) or next(iter(bus.get_latest(keys.scan)), None)   # or a lost state
                 if it is not None and m.decode_scan(it[1]).stamp != stamp:
                     break
             else:
