@@ -219,6 +219,14 @@ class Bus:
         slow link (``CongestionControl.DROP``, express); ``reliable`` records that must not be lost
         (episode events and records, status, evaluation results, weights) block instead; ``urgent``
         commands from people (an e-stop, a goal) block too, unbatched, at Zenoh's real-time priority."""
+        self._publisher(key, reliable, urgent).put(payload)
+
+    def listened(self, key: str) -> bool:
+        """Whether any subscriber matches ``key``'s stream now (Zenoh's matching status), so that a
+        sample no one would receive is neither made nor sent."""
+        return self._publisher(key, False, False).matching_status.matching
+
+    def _publisher(self, key: str, reliable: bool, urgent: bool) -> zenoh.Publisher:
         kind = (key, reliable or urgent, urgent)
         pub = self._pubs.get(kind)
         if pub is None:
@@ -229,7 +237,7 @@ class Bus:
                     prio = zenoh.Priority.REAL_TIME if urgent else zenoh.Priority.DATA
                     pub = self._pubs[kind] = self.session.declare_publisher(
                         key, express=urgent or not reliable, congestion_control=cc, priority=prio)
-        pub.put(payload)
+        return pub
 
     def inbox(self, key: str, maxsize: int = 64, keep_latest: bool = True, remote_only: bool = False,
               stamped: bool = False, decode: Callable[[bytes], object] | None = None) -> Inbox:

@@ -251,7 +251,7 @@ def decode_scan(data: bytes) -> Scan:
     if not (0.0 <= rmin < rmax):
         raise DecodeError("range_min/range_max are not 0 <= min < max")
     # NaN beams are invalid readings: treat as no return rather than refusing the whole scan.
-    ranges = np.where(np.isnan(ranges), np.inf, ranges).astype(np.float32)
+    ranges[np.isnan(ranges)] = np.inf                 # decode_array's copy is ours to change
     return Scan(stamp=_stamp(m), angle_min=_num(m, "angle_min"), angle_increment=inc,
                 range_min=rmin, range_max=rmax, ranges=ranges, frame_id=_frame(m, "base_scan"))
 

@@ -6,6 +6,7 @@ import time
 from rlnav import messages as m
 from rlnav.bus import Bus
 from rlnav.protocol import RobotKeys
+from tests.conftest import wait_for
 
 # Around the (1,3,1) box at the origin by its +y side, then along the path to (11, 0).
 WAYPOINTS = [(-1.4, 0.0), (-0.9, 2.1), (0.9, 2.1), (1.8, 0.0), (11.0, 0.0)]
@@ -152,3 +153,18 @@ def test_lockstep_sim_steps_only_on_a_command_for_its_latest_state(router, procs
                 break
         else:
             raise AssertionError("the sim did not count the two ignored commands")
+
+
+
+def test_ground_truth_goes_out_only_while_someone_subscribes(router, procs):
+    truth = RobotKeys("robot0").truth
+    with Bus(connect=[router]) as bus:
+        assert not bus.listened(truth)                  # no one: the sim neither makes nor sends it
+        dashboard = Bus(connect=[router])
+        box = dashboard.inbox("rlnav/*/truth", maxsize=256, keep_latest=False)    # the dashboard's key
+        assert wait_for(lambda: bus.listened(truth), 10)
+        procs.start("sim", "--scenario", "scn1b", "--connect", router)   # real time: a state each period
+        item = box.get(timeout=30)
+        assert item is not None and item[0] == truth and len(m.unpack(item[1])["pose"]) == 3
+        dashboard.close()
+        assert wait_for(lambda: not bus.listened(truth), 10)

@@ -82,9 +82,13 @@ class SimNode:
         st = self.state_stamp = self.stamp()
         odom = self.world.odom(st)
         odom.run = self.run_index
-        self._put_latest(self.keys.odom, msg.encode_odom(odom))
-        self._put_latest(self.keys.scan, msg.encode_scan(self.world.scan(st)))
-        self.bus.put(self.keys.truth, msg.pack({**self.world.truth(), "stamp": st}))
+        # both made before either goes: the scan's cast would otherwise run beside the odom's delivery
+        # (the router's and the client's threads) on the same cores, and delay the state it completes
+        odom, scan = msg.encode_odom(odom), msg.encode_scan(self.world.scan(st))
+        self._put_latest(self.keys.odom, odom)
+        self._put_latest(self.keys.scan, scan)
+        if self.bus.listened(self.keys.truth):      # the dashboard's; a lockstep run has no use for it
+            self.bus.put(self.keys.truth, msg.pack({**self.world.truth(), "stamp": st}))
 
     def maybe_republish(self) -> None:
         now = time.monotonic()
