@@ -29,3 +29,5 @@ def test_bench_loop_prints_the_lockstep_its_floor_and_the_ratios():
     ours = figure(r"latency over \d+ scans at 200 Hz, via router: p50 [\d.]+ ms, p99 ([\d.]+) ms", out)
     assert abs(figure(r"rlnav's p99 is ([\d.]+)x it", out) - ours / bare) <= 0.01
     assert "target <= 1.15" in out and "peer to peer" in out
+    work = figure(r"the sim's own work per step in the lockstep via router \(its status\): p50 ([\d.]+) ms", out)
+    assert work > 0 and f"against {step:.3f} ms for the step alone" in out

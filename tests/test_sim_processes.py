@@ -107,6 +107,8 @@ def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
                 break
         else:
             raise AssertionError("sim did not count the dropped messages")
+        work = m.unpack(it[1])["step_work_ms"]         # its own time per step, for the six it made
+        assert 0 < work["p50"] <= work["p99"] < 1000
 
 
 def _latest(bus, key, timeout=30.0):

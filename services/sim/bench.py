@@ -261,6 +261,14 @@ def _lockstep_client(bus: Bus, steps: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+def _sim_work(status, wait_s: float = 3.0) -> dict | None:
+    """The sim's own time per step (``step_work_ms`` of its 1 Hz status) over the run's last 1,000
+    steps: from the first status sent after the run."""
+    status.latest()                            # those sent while it ran
+    item = status.get(timeout=wait_s)
+    return msg.unpack(item[1]).get("step_work_ms") if item else None
+
+
 def _sim_step_ms(steps: int) -> float:
     """The floor's first part: one step of the lockstep's world (scn1c, the client's command) and its
     scan in this process, resets outside the clock."""
@@ -348,7 +356,9 @@ def run_loop(args) -> int:
         sim = _spawn("rlnav.cli", "sim", "--scenario", "scn1c", "--lockstep", "--robot", "bench", "--connect", rep)
         try:
             with Bus(connect=[rep]) as bus:
+                status = bus.inbox(RobotKeys("bench").sim_status, maxsize=8)
                 via = _lockstep_client(bus, args.steps)
+                work = _sim_work(status)
         finally:
             _kill(sim)
         print(f"bench loop: lockstep via router     {via:,.0f} steps/s (target >= 500)")
@@ -366,6 +376,9 @@ def run_loop(args) -> int:
         print(f"bench loop: floor via router        {floor:,.0f} steps/s (the sim's step {step_ms:.3f} ms + a bare "
               f"round trip {rtt_ms:.3f} ms, median in a tight loop); lockstep takes {floor / via:.2f}x the floor's "
               f"time per step (target <= 1.15)")
+        if work:
+            print(f"bench loop: the sim's own work per step in the lockstep via router (its status): p50 {work['p50']:.3f} ms, "
+                  f"p99 {work['p99']:.3f} ms, against {step_ms:.3f} ms for the step alone")
         # Real time: scans published faster than 10 Hz; an echo process answers each with a cmd_vel, rlnav's
         # (decode, then put from the service's thread) and the bare one (put from the callback).
         lat = {}

@@ -18,6 +18,7 @@ answered its latest state.
 from __future__ import annotations
 
 import argparse
+import collections
 import math
 import sys
 import time
@@ -58,6 +59,7 @@ class SimNode:
         self.state_stamp: float | None = None    # the stamp of the latest odom and scan
         self.ignored_cmds = 0                    # lockstep: commands for another state than the latest
         self.steps = 0
+        self.work_s: collections.deque = collections.deque(maxlen=1000)   # the latest steps' own time
         self.latest: dict[str, bytes] = {}       # key -> the payload a get answers with
         for key in (self.keys.odom, self.keys.scan, self.keys.episode):
             bus.serve_latest(key, lambda key=key: self.latest.get(key))
@@ -101,8 +103,17 @@ class SimNode:
             self.bus.put(self.keys.sim_status,
                          msg.pack({"dropped": dict(self.bus.dropped), "steps": self.steps, "run": self.run_index,
                                    "lockstep": self.lockstep, "scenario": self.world.scenario.name,
-                                   "ignored_cmds": self.ignored_cmds}),
+                                   "ignored_cmds": self.ignored_cmds, **self.work_ms()}),
                          reliable=True)
+
+    def work_ms(self) -> dict:
+        """The sim's own time per step over the latest 1,000 (the world's step, the record, the state
+        made and sent; not the wait for a command), p50 and p99 in ms: beside ``rlnav bench sim``'s
+        figure for the step alone, what running among the other processes costs it."""
+        if not self.work_s:
+            return {}
+        p50, p99 = np.percentile(self.work_s, [50, 99]) * 1e3
+        return {"step_work_ms": {"p50": round(float(p50), 4), "p99": round(float(p99), 4)}}
 
     def episode(self, event: str, **extra) -> None:
         w = self.world
@@ -159,8 +170,10 @@ class SimNode:
 
     def step(self, cmd: Twist) -> bool:
         """One control period; publishes the new state; False when the run has ended."""
-        t0 = self.world.t
-        return self.stepped(self.world.step(cmd.v, cmd.w), t0)
+        began, t0 = time.perf_counter(), self.world.t
+        going_on = self.stepped(self.world.step(cmd.v, cmd.w), t0)
+        self.work_s.append(time.perf_counter() - began)
+        return going_on
 
     def stepped(self, info: StepInfo, t0: float) -> bool:
         """What follows a step of the world from its time ``t0``: the clock, the record, the new state,
