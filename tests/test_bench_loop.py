@@ -31,3 +31,5 @@ def test_bench_loop_prints_the_lockstep_its_floor_and_the_ratios():
     assert "target <= 1.15" in out and "peer to peer" in out
     work = figure(r"the sim's own work per step in the lockstep via router \(its status\): p50 ([\d.]+) ms", out)
     assert work > 0 and f"against {step:.3f} ms for the step alone" in out
+    bare_lockstep = figure(r"bare lockstep via router +([\d,]+) steps/s", out)
+    assert abs(figure(r"lockstep takes ([\d.]+)x its time per step", out) - bare_lockstep / via) <= 0.01

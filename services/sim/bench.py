@@ -8,8 +8,10 @@
 - loop: the lockstep loop between a real ``rlnav sim --lockstep`` process and this process as the
   client (each scan answered with a cmd_vel), peer to peer and through a router, against its floor
   measured in the same run (the sim's step alone plus a bare zenoh-python round trip in a tight loop
-  through the same router); then the real-time latency from a scan's publication to the cmd_vel's
-  arrival between two processes, rlnav's echo against a bare one that replies from its callback.
+  through the same router), the sim's own time per step in that loop (from its status), and a bare
+  lockstep (a round trip whose far end steps the world from its callback: the same parts, in a loop);
+  then the real-time latency from a scan's publication to the cmd_vel's arrival between two processes,
+  rlnav's echo against a bare one that replies from its callback.
 """
 
 from __future__ import annotations
@@ -286,9 +288,9 @@ def _bare_session(ep: str, mode: str = "client"):
     return zenoh.open(make_config(connect=[ep], mode=mode))
 
 
-def _bare_round_trips(ep: str, n: int) -> np.ndarray:
+def _bare_round_trips(ep: str, n: int, payload: bytes | None = None) -> np.ndarray:
     """The floor's second part: a bare zenoh-python ping-pong in a tight loop through ``ep``: a scan's
-    payload out, a twist's back (the pong process replies from its subscriber callback)."""
+    payload out (or ``payload``), the pong process's reply back (sent from its subscriber callback)."""
     import queue
     import zenoh
     session = _bare_session(ep)
@@ -296,7 +298,8 @@ def _bare_round_trips(ep: str, n: int) -> np.ndarray:
         got: queue.SimpleQueue = queue.SimpleQueue()
         sub = session.declare_subscriber(PONG, lambda sample: got.put(None))
         pub = session.declare_publisher(PING, express=True, congestion_control=zenoh.CongestionControl.DROP)
-        payload = msg.encode_scan(msg.Scan(0.0, -np.pi, np.pi / 180, 0.12, 3.5, np.full(360, 2.0, dtype=np.float32)))
+        if payload is None:
+            payload = msg.encode_scan(msg.Scan(0.0, -np.pi, np.pi / 180, 0.12, 3.5, np.full(360, 2.0, dtype=np.float32)))
         end = time.monotonic() + 20
         while time.monotonic() < end:         # until the pong answers
             pub.put(payload)
@@ -332,8 +335,31 @@ def _pong(ep: str, inbound: str, outbound: str, mode: str = "client") -> None:
         time.sleep(1.0)
 
 
+def _stepping_pong(ep: str, inbound: str, outbound: str) -> None:
+    """The bare lockstep's far end: each sample on ``inbound`` answered, from the subscriber callback,
+    by one step of the lockstep's world (scn1c, the client's command) and that step's ranges as raw
+    float32 bytes: the physics, the lidar and the bus, without a message, a queue or a record."""
+    import zenoh
+    from rlnav.scenario import load_scenario
+    from rlnav.sim.world import World
+    world = World(load_scenario("scn1c"))
+    world.reset(0)
+    session = _bare_session(ep)
+    pub = session.declare_publisher(outbound, express=True, congestion_control=zenoh.CongestionControl.DROP)
+
+    def step(sample) -> None:
+        if world.outcome is not None:
+            world.reset(world.seed + 1)
+        world.step(0.3, 0.2)
+        pub.put(world.ranges().tobytes())
+
+    sub = session.declare_subscriber(inbound, step)  # noqa: F841 (kept alive)
+    while True:
+        time.sleep(1.0)
+
+
 def run_loop(args) -> int:
-    bar = progress(7, "bench loop", unit="measurement")
+    bar = progress(8, "bench loop", unit="measurement")
     # Peer to peer: the sim listens, this client connects to it directly (no router).
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -379,6 +405,18 @@ def run_loop(args) -> int:
         if work:
             print(f"bench loop: the sim's own work per step in the lockstep via router (its status): p50 {work['p50']:.3f} ms, "
                   f"p99 {work['p99']:.3f} ms, against {step_ms:.3f} ms for the step alone")
+        # The same parts in a loop: a step measured back to back is faster than one that follows a wait
+        # for the bus (a core that idled), so the sum above is below what any lockstep can reach.
+        pong = _spawn("services.sim.bench", "stepping-pong", rep, PING, PONG)
+        try:
+            trips = _bare_round_trips(rep, args.steps, msg.encode_twist(msg.Twist(0.3, 0.2)))
+        finally:
+            _kill(pong)
+        bar.update()
+        bare = len(trips) / trips.sum()         # as the lockstep's figure: steps over the time they took
+        print(f"bench loop: bare lockstep via router {bare:,.0f} steps/s (a round trip whose far end steps the world "
+              f"and sends its ranges from the callback; median {np.median(trips) * 1e3:.3f} ms): lockstep takes "
+              f"{bare / via:.2f}x its time per step")
         # Real time: scans published faster than 10 Hz; an echo process answers each with a cmd_vel, rlnav's
         # (decode, then put from the service's thread) and the bare one (put from the callback).
         lat = {}
@@ -456,6 +494,6 @@ def _echo(ep: str, mode: str = "client") -> None:
 
 add_arguments, run = add_sim_arguments, run_sim
 
-if __name__ == "__main__" and sys.argv[1:2] in (["echo"], ["pong"]):
+if __name__ == "__main__" and sys.argv[1:2] in (["echo"], ["pong"], ["stepping-pong"]):
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
-    (_echo if sys.argv[1] == "echo" else _pong)(*sys.argv[2:])
+    {"echo": _echo, "pong": _pong, "stepping-pong": _stepping_pong}[sys.argv[1]](*sys.argv[2:])
