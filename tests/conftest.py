@@ -72,6 +72,17 @@ def wait_for(pred, timeout: float = 10.0, step: float = 0.05) -> bool:
     return False
 
 
+def first_state(bus, inbox, key: str, timeout: float = 30.0):
+    """A lockstep sim's first state on ``key``, from ``inbox`` or, when it went out before the router
+    knew the inbox's subscriber (a loaded machine), asked of the sim as a late joiner asks."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        item = inbox.get(timeout=0.5) or next(iter(bus.get_latest(key, timeout=0.5)), None)
+        if item is not None:
+            return item
+    return None
+
+
 @pytest.fixture
 def procs():
     ps = Procs()

@@ -21,7 +21,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import REPO, free_port, wait_for, wait_port
+from conftest import REPO, first_state, free_port, wait_for, wait_port
 from rlnav import fuzz
 from rlnav import messages as m
 from rlnav.bus import Bus
@@ -91,7 +91,7 @@ class LockstepDriver:
         self.stalls = 0
 
     def wait_first(self, timeout=30.0):
-        assert self.scans.get(timeout=timeout) is not None, "the sim published no scan"
+        assert first_state(self.bus, self.scans, self.keys.scan, timeout) is not None, "the sim published no scan"
 
     def drive(self, seconds: float | None = None, until=None) -> int:
         """Steps done in ``seconds`` (or until ``until()`` is true)."""

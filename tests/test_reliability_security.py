@@ -11,7 +11,7 @@ import time
 import pytest
 import zenoh
 
-from conftest import REPO, RLNAV, free_port, wait_port
+from conftest import REPO, RLNAV, first_state, free_port, wait_port
 from rlnav import acl
 from rlnav import messages as m
 from rlnav.bus import Bus
@@ -108,7 +108,7 @@ def test_sim_service_runs_over_tls_from_the_environment_and_obeys_only_allowed_d
     with Bus(connect=[ep], config_file=tls["planner"]) as planner, \
             Bus(connect=[ep], config_file=tls["viewer"]) as viewer:
         scans = planner.inbox(keys.scan, maxsize=256, keep_latest=False)
-        assert scans.get(timeout=30) is not None
+        assert first_state(planner, scans, keys.scan) is not None
         cmd = m.encode_twist(m.Twist(0.3, 0.0))
 
         def stamps_after(bus, n=20):

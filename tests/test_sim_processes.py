@@ -6,7 +6,7 @@ import time
 from rlnav import messages as m
 from rlnav.bus import Bus
 from rlnav.protocol import RobotKeys
-from tests.conftest import wait_for
+from tests.conftest import first_state, wait_for
 
 # Around the (1,3,1) box at the origin by its +y side, then along the path to (11, 0).
 WAYPOINTS = [(-1.4, 0.0), (-0.9, 2.1), (0.9, 2.1), (1.8, 0.0), (11.0, 0.0)]
@@ -78,9 +78,7 @@ def test_sim_drops_malformed_cmd_vel_and_goes_on(router, procs):
         scans = bus.inbox(keys.scan, maxsize=64, keep_latest=False)
         status = bus.inbox("rlnav/robot0/sim/status", maxsize=4)
         procs.start("sim", "--scenario", "scn1b", "--lockstep", "--connect", router)
-        first, end = None, time.time() + 30
-        while first is None and time.time() < end:      # the first state went out before we were known: ask
-            first = scans.get(timeout=0.5) or next(iter(bus.get_latest(keys.scan, timeout=0.5)), None)
+        first = first_state(bus, scans, keys.scan)
         assert first is not None
         for bad in (b"garbage", m.pack([1, 2]), m.pack({"linear": {"x": "a"}, "angular": {"z": 0}})):
             bus.put(keys.cmd_vel, bad)
