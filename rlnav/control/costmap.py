@@ -23,6 +23,7 @@ from rlnav.geometry import closest_point_on_path, resample_polyline
 from rlnav.messages import Scan
 
 NO_PLAN_AFTER_S = 5.0         # replans failing this long in a row: the goals cannot be reached
+KEEPOUT_RADIUS_M = 0.3        # what a dead end marks: a gap between two obstacles and its mouth
 
 
 def _disk(radius: float, res: float) -> list[tuple[int, int]]:
@@ -125,11 +126,13 @@ class StaticLayer:
         self.origin, self.occ = grid.origin, grid.occ
 
 
-def plan_on_costmap(costmap: Costmap, start, goals, bounds=None, static: StaticLayer | None = None) -> np.ndarray:
+def plan_on_costmap(costmap: Costmap, start, goals, bounds=None, static: StaticLayer | None = None,
+                    keepouts=()) -> np.ndarray:
     """A global plan from ``start`` through ``goals`` on the costmap's lethal cells and the ``static``
     layer's (other unknown space is free, as Nav2's with ``track_unknown_space: false``) and, given the
     map's ``bounds`` ((x0, y0), (x1, y1)), inside them, as a global costmap the size of the map keeps it
-    (else a path round the clutter can leave the map); NoPathError if there is none."""
+    (else a path round the clutter can leave the map), off the disks of :data:`KEEPOUT_RADIUS_M` around
+    ``keepouts`` ((x, y) points); NoPathError if there is none."""
     pts = np.vstack([np.asarray(start[:2], float), np.asarray(goals, float).reshape(-1, 2)])
     res, o = costmap.res, costmap.origin
     lo = np.minimum(pts.min(axis=0), o)
@@ -152,6 +155,11 @@ def plan_on_costmap(costmap: Costmap, start, goals, bounds=None, static: StaticL
         y = lo[1] + (np.arange(grid.ny) + 0.5) * res
         grid.occ[(x < bx0) | (x > bx1), :] = True
         grid.occ[:, (y < by0) | (y > by1)] = True
+    if len(keepouts):
+        x = lo[0] + (np.arange(grid.nx) + 0.5) * res
+        y = lo[1] + (np.arange(grid.ny) + 0.5) * res
+        for kx, ky in keepouts:
+            grid.occ |= (x[:, None] - kx) ** 2 + (y[None, :] - ky) ** 2 <= KEEPOUT_RADIUS_M ** 2
     # The robot stands in the inflation of what it passes: it must be able to leave it.
     ci, cj = grid.cell(start[:2])
     r = int(math.ceil(costmap.inflation / res))
@@ -168,7 +176,11 @@ class Replanner:
     ``background``: the search runs in a thread of its own on a copy of the costmap, and its plan is
     handed over by a later step (as Nav2's planner server runs beside its controller): a search takes
     tens to hundreds of milliseconds, longer than a control period, and a real-time loop must not
-    wait for it. Lockstep and training keep it in line, so that a run is the same every time."""
+    wait for it. Lockstep and training keep it in line, so that a run is the same every time.
+
+    :meth:`avoid` marks a dead end (the controller stuck in front of it): the next step plans again
+    around it, and so does every replan of the run while a way round exists; where none does, the
+    plan goes through it as before."""
 
     def __init__(self, inflation: float, period: float = 1.0, background: bool = False):
         self.period = period
@@ -195,21 +207,37 @@ class Replanner:
         self.failing_since: float | None = None   # the first of the replans failing in a row
         self.no_plan: str | None = None           # why the goals cannot be reached, once they cannot
         self._job = None                          # a search for the run before is not this run's
+        self.keepouts: list[tuple[float, float]] = []   # the run's dead ends (:meth:`avoid`)
+        self._avoided = False                     # a dead end marked since the last step
+
+    def avoid(self, point) -> None:
+        """Keep the run's replans off ``point`` (world (x, y)), from the next step on."""
+        self.keepouts.append((float(point[0]), float(point[1])))
+        self._avoided = True
+
+    def _kept_out(self, points) -> bool:
+        if not self.keepouts:
+            return False
+        d2 = ((points[:, None, :] - np.asarray(self.keepouts)[None]) ** 2).sum(axis=2)
+        return bool((d2 <= KEEPOUT_RADIUS_M ** 2).any())
 
     def _search(self, pose, goals):
         """A plan (or the NoPathError) for ``pose`` and ``goals`` now; None while it runs in the background."""
         if not self.background:
-            return _search_or_error(self.costmap, pose, goals, self.bounds, self.static)
+            return _search_or_error(self.costmap, pose, goals, self.bounds, self.static, self.keepouts)
         if self._pool is None:
             import concurrent.futures
             self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="replan")
         snapshot = Costmap.__new__(Costmap)
         snapshot.__dict__.update(self.costmap.__dict__, marks=self.costmap.marks.copy())
-        self._job = (self._pool.submit(_search_or_error, snapshot, tuple(pose), list(goals), self.bounds, self.static),
-                     list(goals))
+        self._job = (self._pool.submit(_search_or_error, snapshot, tuple(pose), list(goals), self.bounds, self.static,
+                                       list(self.keepouts)), list(goals))
         return None
 
-    def _outcome(self, now: float, goals, result) -> np.ndarray | None:
+    def _outcome(self, now: float, goals, found) -> np.ndarray | None:
+        result, off_dead_ends = found
+        if not off_dead_ends:
+            self.keepouts = []                    # no way round them: they are the way, not dead ends
         if isinstance(result, global_planner.NoPathError):
             self.failing_since = now if self.failing_since is None else self.failing_since
             if now - self.failing_since >= NO_PLAN_AFTER_S:
@@ -232,23 +260,27 @@ class Replanner:
             if asked == list(goals):
                 return self._outcome(now, goals, job.result())
             self.last = -math.inf                  # a goal was reached meanwhile: search again
-        if now - self.last < self.period:
+        if now - self.last < self.period and not self._avoided:
             return None
-        self.last = now
+        self.last, avoided, self._avoided = now, self._avoided, False
         # the path on from the robot's closest point, every half cell: a segment between two of the
         # plan's points can cross an obstacle that neither point touches
         _, i, _, here = closest_point_on_path(plan, pose[:2])
         ahead = resample_polyline(np.vstack([here, plan[i + 1:]]), self.costmap.res / 2)
         ahead = ahead[np.hypot(*(ahead - np.asarray(pose[:2])).T) > 2 * self.costmap.inflation]
-        if not self.costmap.blocked(ahead):
+        if not (avoided or self.costmap.blocked(ahead) or self._kept_out(ahead)):
             self.failing_since = None
             return None
         result = self._search(pose, goals)
         return None if result is None else self._outcome(now, goals, result)
 
 
-def _search_or_error(costmap: Costmap, pose, goals, bounds, static):
-    try:
-        return plan_on_costmap(costmap, pose, goals, bounds, static)
-    except global_planner.NoPathError as e:
-        return e
+def _search_or_error(costmap: Costmap, pose, goals, bounds, static, keepouts=()):
+    """(the plan or the NoPathError, whether it keeps off the dead ends): off them where it can, else
+    through them, the only way left."""
+    for avoid in ([keepouts, ()] if len(keepouts) else [()]):
+        try:
+            return plan_on_costmap(costmap, pose, goals, bounds, static, avoid), len(avoid) == len(keepouts)
+        except global_planner.NoPathError as e:
+            error = e
+    return error, False

@@ -21,6 +21,10 @@ here one :class:`GoalHandler` takes what arrives on the bus and sets the core's 
   building's walls still stand). A plan that stays clear is kept, so the path does not flip
   between the two sides of an obstacle at each replan. Replans failing for :data:`rlnav.control.costmap.NO_PLAN_AFTER_S`
   in a row set :attr:`GoalHandler.no_plan`: the goals cannot be reached.
+- **Dead ends.** When the core starts a recovery (the robot made no progress for its allowance), the
+  plan's point :data:`DEAD_END_AHEAD_M` ahead of the robot is a dead end for the rest of the run: the
+  replans keep off it while another way exists (a robot that cannot take a gap tries the next), and
+  the way through it stays when none does (a corridor).
 """
 
 from __future__ import annotations
@@ -33,12 +37,13 @@ import numpy as np
 from rlnav import global_planner
 from rlnav.control.core import PlannerCore
 from rlnav.control.costmap import Costmap, Replanner
-from rlnav.geometry import closest_point_on_path
+from rlnav.geometry import closest_point_on_path, resample_polyline
 from rlnav.messages import MAX_PATH_POSES, Episode, Scan
 from rlnav.scenario import Wall
 
 MAX_GOAL_DISTANCE_M = 1000.0  # a local planner's plan, not a road trip
 MAX_WALLS = 20_000            # a run start's map: a building's walls merged into boxes
+DEAD_END_AHEAD_M = 0.3        # where on the plan a stuck robot's way is taken to be closed
 
 
 def _finite(c) -> bool:
@@ -109,6 +114,7 @@ class GoalHandler:
         self.pending: dict[int, RunStart] = {}    # lockstep: runs started whose first state is yet to come
         self.followed: np.ndarray | None = None   # the last plan given from outside (not a replan)
         self.goal: tuple[float, float] | None = None   # the last goal message taken
+        self._recoveries = 0                      # the core's recoveries seen
 
     # ------------------------------------------------------------ runs
 
@@ -198,6 +204,11 @@ class GoalHandler:
         c = self.core
         if not self.replan or c.plan is None:
             return
+        if c.recovery.count != self._recoveries:      # stuck: the way ahead is closed to this robot
+            self._recoveries = c.recovery.count
+            _, i, _, here = closest_point_on_path(c.plan, pose[:2])
+            ahead = resample_polyline(np.vstack([here, c.plan[i + 1:]]), DEAD_END_AHEAD_M)
+            self.replanner.avoid(ahead[min(1, len(ahead) - 1)])
         plan = self.replanner.step(now, pose, scan, c.plan, c.goals[c.goal_checker.index:])
         if plan is not None:
             c.replace_plan(plan)
