@@ -225,3 +225,52 @@ def test_a_goal_that_cannot_be_reached_is_no_plan_after_replans_fail():
     assert t == pytest.approx(NO_PLAN_AFTER_S + 0.5)           # not before the replans failed that long
     g.start_run(RunStart(1, w.t, w.plan, [(-2.0, 0.0)]), lockstep=False)   # a new run starts afresh
     assert g.no_plan is None
+
+
+def wall_with_gaps(gaps):
+    """Mapped walls along x = 1.5 from y = -3 to 3, open at each (lo, hi) of ``gaps``."""
+    edges = [-3.0] + [y for g in gaps for y in g] + [3.0]
+    return [{"size": [0.1, hi - lo, 1.0], "position": [1.5, (lo + hi) / 2]} for lo, hi in zip(edges[::2], edges[1::2])]
+
+
+def stuck_before(gaps):
+    """A goal handler whose robot stands 0.3 m before the gap at y = 0 and whose core has just given up
+    on its way (a recovery started)."""
+    walls = wall_with_gaps(gaps)
+    w = World(parse_scenario({
+        "name": "gaps", "world": {"bounds": [[-3.0, -3.0], [6.0, 3.0]], "walls": walls},
+        "robot": {"start": [1.2, 0.0, 0.0]}, "goals": [[3.5, 0.0]], "runs": 1}), PROFILE)
+    w.reset(0)
+    g = GoalHandler(PlannerCore("dwa", PROFILE), replan=True)
+    g.start_run(RunStart.of(Episode("start", "robot0", 0, 0, "gaps", 0.0, extra={
+        "plan": w.plan.tolist(), "goals": [[3.5, 0.0]], "bounds": [[-3.0, -3.0], [6.0, 3.0]], "walls": walls})),
+        lockstep=False)
+    g.maybe_replan(0.0, (w.x, w.y, w.yaw), w.scan())
+    assert np.array_equal(g.core.plan, w.plan)                  # nothing blocks the map's plan
+    g.core.recovery.start(0.5, (w.x, w.y, w.yaw), w.scan())
+    return w, g
+
+
+def crossing_y(plan) -> float:
+    k = np.argmax(plan[:, 0] >= 1.5)
+    return float(np.interp(1.5, plan[k - 1:k + 1, 0], plan[k - 1:k + 1, 1]))
+
+
+def test_a_dead_end_sends_the_replans_through_another_gap():
+    w, g = stuck_before([(-0.2, 0.2), (1.3, 1.8)])
+    assert abs(crossing_y(w.plan)) < 0.05                       # the map's plan: the gap straight ahead
+    g.maybe_replan(0.6, (w.x, w.y, w.yaw), w.scan())           # the next step, within the replan period
+    plan = g.core.plan
+    assert 1.3 + PROFILE.radius - 0.05 <= crossing_y(plan) <= 1.8 - PROFILE.radius + 0.05
+    assert len(g.replanner.keepouts) == 1 and np.hypot(*(np.array(g.replanner.keepouts[0]) - (1.5, 0.0))) < 0.05
+    g.maybe_replan(2.0, (w.x, w.y, w.yaw), w.scan())           # the run's replans keep it
+    assert g.core.plan is plan
+    g.start_run(RunStart(1, 3.0, w.plan, w.goals), lockstep=False)   # a new run forgets it
+    assert g.replanner.keepouts == []
+
+
+def test_a_dead_end_that_is_the_only_way_stays_the_way():
+    w, g = stuck_before([(-0.2, 0.2)])
+    g.maybe_replan(0.6, (w.x, w.y, w.yaw), w.scan())
+    assert abs(crossing_y(g.core.plan)) < 0.05 and g.replanner.keepouts == []
+    assert g.no_plan is None
