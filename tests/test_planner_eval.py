@@ -50,7 +50,7 @@ def test_rlnav_eval_end_to_end_writes_the_contract_json(tmp_path):
         assert abs(t[-1, 0] - r["time_s"]) < 1e-6
         gx, gy = r["goals"][0]
         assert 1.4 <= gx <= 1.6 and math.hypot(t[-1, 1] - gx, t[-1, 2] - gy) <= 0.2 + 1e-6
-        assert r["obstacles"][0]["size"] == [0.6, 0.6, 1.0] and len(r["obstacles"][0]["track"]) == len(t)
+        assert r["obstacles"][0]["size"] == [0.6, 0.6, 1.0] and r["obstacles"][0]["track"] == [[0.0, 0.0, 1.2]]   # it stands still
         assert r["min_clearance_m"] > 0
     s = res["summary"]
     assert s["successes"] == 2 and s["collisions"] == 0 and s["time_s"]["n"] == 2
@@ -270,3 +270,16 @@ def test_evaluate_worlds_refuses_two_worlds_of_one_name(tmp_path):
     (tmp_path / "c.yaml").write_text(SHORT.replace("short_test", "other").replace("runs: 2", "runs: 1"))
     with pytest.raises(EvalError, match="different numbers of runs"):
         evaluate_worlds([str(tmp_path / "a.yaml"), str(tmp_path / "c.yaml")], "dwa")
+
+
+def test_an_outcome_that_never_arrives_fails_the_evaluation_at_once(tmp_path, monkeypatch):
+    """Outcomes the evaluator cannot take (here every record is over a limit made tiny) are counted as
+    dropped, and once the sim has made its runs and exited the evaluation says so within seconds,
+    instead of waiting out the run's wall-time budget."""
+    scn = tmp_path / "short.yaml"
+    scn.write_text(SHORT.replace("runs: 2", "runs: 1"))
+    monkeypatch.setattr(m, "MAX_PAYLOAD_BYTES", 300)
+    t0 = time.monotonic()
+    with pytest.raises(EvalError, match=r"made its 1 runs but 1 outcomes did not arrive \(dropped: .*episode"):
+        evaluate_worlds([str(scn)], "dwa", runs=1)
+    assert time.monotonic() - t0 < 60          # the budget would be 30 s + 300 steps x 0.3 s = 120 s

@@ -151,3 +151,26 @@ def test_one_world_loads_scenarios_in_turn_as_fresh_worlds_would():
             w.load(sc)
         loaded.append(drive(w, seed))
     assert loaded == fresh
+
+
+def test_a_runs_record_tracks_what_moves_and_places_what_stands_still():
+    """Each period for a box that moves, one place for one that stands still: a long run among the
+    hundreds of cells of a BARN world stays far below what a message may carry."""
+    from rlnav import messages as msg
+    from rlnav.sim.run import RunRecorder
+    cells = [{"size": [0.15, 0.15, 1.0], "position": [4.0 + 0.3 * (k % 20), -4.5 + 0.45 * (k // 20)]}
+             for k in range(300)]
+    walker = {"size": [0.4, 0.4, 1.0], "position": [2.0, 0.0],
+              "motion": {"axis": "y", "range": [-3, 3], "speed": 0.8, "first": "increasing"}}
+    w = World(scenario(obstacles=[walker] + cells, goals=((-5.0, 0.0),), time_limit=120.0))
+    w.reset(0)
+    rec = RunRecorder(w)
+    while w.outcome is None:
+        w.step(0.0, 0.3)
+        rec.sample()
+    r = rec.record()
+    assert r["outcome"] == TIMEOUT and len(r["trajectory"]) == 1201
+    track = r["obstacles"][0]["track"]
+    assert len(track) == 1201 and track[10][2] == pytest.approx(0.8, abs=1e-6)   # 1 s at 0.8 m/s
+    assert all(o["track"] == [[0.0, *c["position"]]] for o, c in zip(r["obstacles"][1:], cells))
+    assert len(msg.pack(r)) < msg.MAX_PAYLOAD_BYTES / 20

@@ -119,7 +119,8 @@ def test_smoke_suite_end_to_end(tmp_path):
         run = res["runs"][0]
         t = np.array(run["trajectory"])
         assert t.shape[1] == 4 and np.all(np.diff(t[:, 0]) <= 0.1 + 1e-6)
-        assert all(len(o["track"]) == len(t) for o in run["obstacles"])
+        # every period for a box that moves, one place for one that stands still
+        assert all(len(o["track"]) in (1, len(t)) for o in run["obstacles"])
         assert run["barn_score"] == pytest.approx(barn_score(run["outcome"] == "reached", run["time_s"],
                                                              res["shortest_way_m"]))
     # the two worlds' runs came from one sim: run 0 on the first world, run 1 on the second

@@ -17,14 +17,18 @@ class RunRecorder:
         self.world = world
         self.traj: list[list[float]] = []
         self.tracks: list[list[list[float]]] = [[] for _ in world.setup.obstacles]
+        # a box that stands still keeps its one place: a BARN world's hundreds of cells, each sampled
+        # every period, made a long run's record bigger than a message may be
+        self.moves = [o.motion is not None and o.motion.speed > 0.0 for o in world.setup.obstacles]
         self.min_clearance = math.inf
         self.sample()
 
     def sample(self) -> None:
         w = self.world
         self.traj.append([round(w.t, 4), w.x, w.y, w.yaw])
-        for track, (px, py) in zip(self.tracks, w.obstacle_positions()):
-            track.append([round(w.t, 4), px, py])
+        for track, moves, (px, py) in zip(self.tracks, self.moves, w.obstacle_positions()):
+            if moves or not track:
+                track.append([round(w.t, 4), px, py])
         self.min_clearance = min(self.min_clearance, w.clearance)
 
     def record(self) -> dict:

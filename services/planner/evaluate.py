@@ -43,6 +43,7 @@ from services.planner.suite import (SuiteError, default_cache, load_suite, markd
                                     shortest_way, suite_worlds, worst_runs)
 
 SIM_WORLDS = 12        # suite worlds one sim process holds at most (each PyBullet world keeps its memory)
+SIM_GONE_S = 5.0       # s an outcome may still be on its way after the sim has exited
 LEARNED = ("dqn", "qlearning")
 PAPER_ROWS = ["scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4"]
 PAPER_PLANNERS = ["dqn", "qlearning", "dwa", "teb"]
@@ -149,7 +150,7 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
             replan = all(sc.replan for sc in scs) if replan is None else replan
             pargs.append("--replan" if replan else "--no-replan")
             kids.start("planner", rlnav_argv(*pargs), restart=False)
-            kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n * len(scs)),
+            sim = kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n * len(scs)),
                                          "--seed", str(seed), "--profile", profile, "--lidar-model", lidar_model, *common),
                        restart=False)
             steps = max(sc.time_limit for sc in scs) / 0.1
@@ -157,11 +158,17 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
             records: dict[str, list[dict]] = {name: [] for name in names}
             done = 0
             deadline = time.monotonic() + budget
+            ended_at = None                      # when the sim exited, its runs all made
             while done < n * len(scs):
                 if time.monotonic() > deadline:
                     raise EvalError(f"run {done} ({scs[done % len(scs)].name}) with {planner} took over {budget:.0f} s "
                                     f"of wall time")
                 _check(kids)
+                if ended_at is None and sim.proc.poll() == 0:
+                    ended_at = time.monotonic()
+                if ended_at is not None and time.monotonic() - ended_at > SIM_GONE_S:
+                    raise EvalError(f"the sim made its {n * len(scs)} runs but {n * len(scs) - done} outcomes did not "
+                                    f"arrive (dropped: {dict(bus.dropped) or 'none'})")
                 item = episodes.get(timeout=0.5)
                 if item is None:
                     continue
