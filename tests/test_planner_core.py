@@ -186,7 +186,7 @@ def test_progress_checker_starts_a_recovery_that_backs_up_then_turns(reckless):
     assert statuses[0] == "safety_stop" and statuses[-1] == "recovery"
     v, w, _ = c.compute(10.6, (0, 0, 0), (0, 0), wall(10.6))
     assert v < 0 and w == 0                         # backing up (the rear is free)
-    v, w, _ = c.compute(10.7, (-0.2, 0, 0), (0, 0), wall(10.7))
+    v, w, _ = c.compute(10.7, (-0.2, 0, 0), (0, 0), scan_with([(P.radius + 0.22, 0.0)], stamp=10.7))
     assert v == 0 and abs(w) > 0                    # then turning in place
 
 
@@ -230,3 +230,49 @@ def test_arrival_holds_only_while_the_robot_is_at_the_goal(reckless):
     assert c.compute(0.0, (6.0, 0.0, 0), (0, 0), scan_with())[2] == "arrived"
     assert c.compute(0.1, (6.05, 0.0, 0), (0, 0), scan_with(stamp=0.1))[2] == "arrived"
     assert c.compute(0.2, (0.0, 0.0, 0), (0, 0), scan_with(stamp=0.2))[2] == "driving"
+
+
+def _drive_past(c, walker, robot=lambda t: (0.0, 0.0, 0.0), steps=6):
+    """Statuses and commands of ``c`` with one return at ``walker(t)`` (world) seen from ``robot(t)``,
+    at 10 Hz."""
+    out = []
+    for k in range(steps):
+        t = 0.1 * k
+        x, y, yaw = robot(t)
+        wx, wy = walker(t)
+        cs, sn = math.cos(yaw), math.sin(yaw)
+        rel = ((wx - x) * cs + (wy - y) * sn, -(wx - x) * sn + (wy - y) * cs)
+        out.append(c.compute(t, (x, y, yaw), (0, 0), scan_with([rel], stamp=t)))
+    return out
+
+
+def test_the_core_gives_way_to_what_walks_at_the_robot(reckless):
+    """Something closing in on a robot that stands still, ahead of it or beside it, is given way to: it
+    reverses from what comes at it ahead and goes forward from what comes at its side."""
+    c = PlannerCore(reckless, P, core_params={"smoother": False})
+    c.set_plan(PLAN)
+    head_on = _drive_past(c, lambda t: (0.6 - 0.8 * t, 0.0))
+    assert head_on[0][2] != "give_way" and head_on[-1][2] == "give_way"
+    assert head_on[-1][0] < 0 and head_on[-1][1] == 0.0
+    c.set_plan(PLAN)
+    beside = _drive_past(c, lambda t: (0.0, -0.6 + 0.8 * t))
+    assert beside[-1][2] == "give_way" and beside[-1][0] > 0
+
+
+def test_what_stands_still_is_not_given_way_however_the_robot_drives(reckless):
+    """The robot's own motion toward a wall, turning near it or passing it, is not something moving; nor
+    is the same scan twice; and a distance of 0 turns giving way off."""
+    c = PlannerCore(reckless, P, core_params={"smoother": False})
+    c.set_plan(PLAN)
+    wall = lambda t: (0.6, 0.0)
+    ahead = _drive_past(c, wall, robot=lambda t: (0.8 * t, 0.0, 0.0), steps=5)
+    assert all(st != "give_way" for _, _, st in ahead)
+    c.set_plan(PLAN)
+    turning = _drive_past(c, wall, robot=lambda t: (0.2, 0.0, 3.0 * t), steps=8)
+    assert all(st != "give_way" for _, _, st in turning)
+    c.set_plan(PLAN)
+    s = scan_with([(0.4, 0.0)], stamp=1.0)
+    assert all(c.compute(1.0, (0, 0, 0), (0, 0), s)[2] != "give_way" for _ in range(3))
+    off = PlannerCore(reckless, P, core_params={"smoother": False, "give_way_distance": 0.0})
+    off.set_plan(PLAN)
+    assert all(st != "give_way" for _, _, st in _drive_past(off, lambda t: (0.6 - 0.8 * t, 0.0)))

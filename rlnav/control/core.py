@@ -2,7 +2,8 @@
 
 One :class:`PlannerCore` owns what every local planner shares, once: the goal checker (0.2 m, paper
 Sect. 4), a progress checker with a recovery behaviour (back up, then rotate, like Nav2's behaviours),
-a velocity smoother (the robot profile's acceleration limits), the emergency stop, and a safety layer
+a way given to what moves toward the robot, a velocity smoother (the robot profile's acceleration
+limits), the emergency stop, and a safety layer
 applied last to every plugin's output, like Nav2's collision monitor: zero velocity when the scan or
 odometry is older than 0.5 s, and a stop / slow-down zone from the raw scan ahead of (or behind) the
 robot that still allows turning in place.
@@ -17,7 +18,7 @@ Use it in process (the trainer's greedy evaluation does)::
     # ``scan_stamp`` when the data's age is measured on another clock (the service uses receive times).
 
 ``status`` is one of ``idle`` (no plan), ``no_data``, ``stale``, ``estop``, ``arrived``, ``driving``,
-``slowdown``, ``safety_stop``, ``recovery``, ``plugin_error``. Plugins implement
+``slowdown``, ``safety_stop``, ``recovery``, ``give_way``, ``plugin_error``. Plugins implement
 :class:`rlnav.control.plugin.LocalPlanner` and are chosen by name (``PLUGINS`` there); an unknown name
 lists the known ones.
 """
@@ -54,6 +55,8 @@ class CoreParams:
     zone_margin: float = 0.03          # m added each side of the body to the stop / slow-down corridor
     zone_length: float = 1.5           # m ahead considered by the slow-down zone
     smoother: bool = True              # velocity smoother on
+    give_way_distance: float = 0.5     # m from the body: something closing in nearer is given way to (0: off)
+    give_way_speed: float = 0.25       # m/s: what closes in faster than this moves (a person walks 0.5-1.5)
 
 
 class GoalChecker:
@@ -131,6 +134,80 @@ class Recovery:
             return 0.0, self.side * self.p.recovery_spin_speed
         self.active = False
         return 0.0, 0.0
+
+
+class GiveWay:
+    """Gives way to what moves toward the robot, as a person steps back from someone walking at them.
+    The scans of the last ``WINDOW_S`` seconds, put in the world by their poses, are measured from the
+    robot's pose now, so what stands still is as near in each and the robot's own motion cancels out;
+    a return within ``give_way_distance`` of the body that is nearer now than anything was in the
+    oldest of them, by more than ``give_way_speed`` would close in that time, is something moving at
+    the robot. It backs away, straight ahead or back, whichever keeps it farther from it over the next
+    second, for as long as that lasts. The plugins see one scan and no motion, and the stop
+    zone alone would hold a robot still where a walker's path crosses it. Over a window, not one
+    period, so that a real lidar's centimetre of noise is not taken for motion."""
+
+    WINDOW_S = 0.2
+
+    def __init__(self, profile: RobotProfile, p: CoreParams):
+        self.profile, self.p = profile, p
+        self.history: list[tuple[float, np.ndarray]] = []     # (stamp, world points), oldest first
+
+    def reset(self) -> None:
+        self.history = []
+
+    def command(self, pose, vel, scan: Scan, bounds=None) -> tuple[float, float] | None:
+        """(v, w) away from what closes in, or None when nothing does."""
+        if self.p.give_way_distance <= 0.0:
+            return None
+        r, stamp = self.profile.radius, float(scan.stamp)
+        pts = scan_points_robot(scan, max_range=r + self.p.give_way_distance + 1.0)
+        x, y, yaw = map(float, pose)
+        if self.history and stamp < self.history[-1][0]:            # a clock set back: start afresh
+            self.history = []
+        if not self.history or stamp > self.history[-1][0]:         # the same scan again adds nothing
+            c, s = math.cos(yaw), math.sin(yaw)
+            self.history.append((stamp, np.column_stack([x + c * pts[:, 0] - s * pts[:, 1],
+                                                         y + s * pts[:, 0] + c * pts[:, 1]])))
+        while stamp - self.history[0][0] > self.WINDOW_S + 1e-6:
+            self.history.pop(0)
+        t0, before = self.history[0]
+        if stamp <= t0 or not len(pts) or not len(before):
+            return None
+        dist = np.hypot(pts[:, 0], pts[:, 1])
+        i = int(dist.argmin())
+        if dist[i] - r >= self.p.give_way_distance:
+            return None
+        nearest_before = float(np.hypot(before[:, 0] - x, before[:, 1] - y).min())
+        if (nearest_before - dist[i]) / (stamp - t0) <= self.p.give_way_speed:
+            return None
+        closing = (nearest_before - dist[i]) / (stamp - t0)
+        return self._away(pts[i], closing, float(vel[0]), scan, pose, bounds), 0.0
+
+    def _away(self, point, closing: float, v0: float, scan: Scan, pose, bounds) -> float:
+        """The speed straight ahead or back (full reverse, stop, full ahead) that keeps ``point`` (robot
+        frame) off the body longest over the next second, then farthest from it, were it to keep closing
+        in along the line of sight at ``closing`` m/s: each speed as the safety layer leaves it, reached
+        at the profile's acceleration."""
+        prof, dt = self.profile, self.p.control_period
+        los = point / max(float(np.hypot(*point)), 1e-9)
+        steps = np.arange(1, int(round(1.0 / dt)) + 1) * dt
+        best, best_score = 0.0, None
+        for v in sorted({prof.min_v, 0.0, prof.max_v}):
+            v = safety_limit(v, scan, prof, self.p, pose, bounds)[0]
+            speed, s, gap, contact = v0, 0.0, math.inf, math.inf
+            for t in steps:
+                speed = min(max(v, speed - prof.max_acc_v * dt), speed + prof.max_acc_v * dt)
+                s += speed * dt
+                q = point - closing * t * los
+                gap = min(gap, float(np.hypot(q[0] - s, q[1])))
+                if gap < prof.radius:
+                    contact = t
+                    break
+            score = (contact, gap)
+            if best_score is None or score > best_score:
+                best, best_score = v, score
+        return best
 
 
 class VelocitySmoother:
@@ -232,6 +309,7 @@ class PlannerCore:
         self.goal_checker = GoalChecker(self.p.goal_tolerance)
         self.progress = ProgressChecker(self.p.progress_radius, self.p.progress_time)
         self.recovery = Recovery(self.p)
+        self.give_way = GiveWay(profile, self.p)
         self.smoother = VelocitySmoother(profile, self.p.control_period)
         self.estop = False
         self.plan: np.ndarray | None = None
@@ -295,6 +373,7 @@ class PlannerCore:
         self.plugin.reset()
         self.progress.reset()
         self.recovery.active = False
+        self.give_way.reset()
         self.smoother.last = (0.0, 0.0)
 
     def set_estop(self, stop: bool) -> None:
@@ -339,7 +418,11 @@ class PlannerCore:
             self.plugin.set_plan(self.plan, self.goals[self.goal_checker.index:])
 
         status = "driving"
-        if self.recovery.active:
+        away = self.give_way.command((x, y, yaw), vel, scan, self.bounds)
+        if away is not None:
+            v, w = away
+            status = "give_way"
+        elif self.recovery.active:
             v, w = self.recovery.command(now, (x, y, yaw))
             status = "recovery"
             if not self.recovery.active:       # done: the plugin starts afresh
