@@ -16,8 +16,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 ROWS = ("scn1a", "scn1b", "scn1c", "scn2", "scn3", "scn4")
 DIGESTS = {
-    "dqn": "e9cccac540ea10946b236a54bd3de284e984201038791579dd502f1f228cd861",
-    "dwa": "8a2b0ccba3ed827f10e06c88fa02305f2b13bc6ef75fd7c853d414fd16845e4d",
+    "dqn": "0c354cc111b93a872b39900f412e4e26314195d058d29ef07290494852bd27a9",
+    "dwa": "845b4ba26f0347003115efa5b86ae8fcd984da1bdf371ec92cb1c71d7e15e241",
 }
 
 
