@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rlnav.control.plugin import make_plugin, scan_points_robot, typed_params
+from rlnav.control.plugin import make_plugin, robot_to_world, scan_points_robot, typed_params
 from rlnav.geometry import wrap_angle
 from rlnav.messages import Scan
 from rlnav.profile import RobotProfile
@@ -166,9 +166,7 @@ class GiveWay:
         if self.history and stamp < self.history[-1][0]:            # a clock set back: start afresh
             self.history = []
         if not self.history or stamp > self.history[-1][0]:         # the same scan again adds nothing
-            c, s = math.cos(yaw), math.sin(yaw)
-            self.history.append((stamp, np.column_stack([x + c * pts[:, 0] - s * pts[:, 1],
-                                                         y + s * pts[:, 0] + c * pts[:, 1]])))
+            self.history.append((stamp, robot_to_world(pts, (x, y, yaw))))
         while stamp - self.history[0][0] > self.WINDOW_S + 1e-6:
             self.history.pop(0)
         t0, before = self.history[0]
@@ -179,9 +177,9 @@ class GiveWay:
         if dist[i] - r >= self.p.give_way_distance:
             return None
         nearest_before = float(np.hypot(before[:, 0] - x, before[:, 1] - y).min())
-        if (nearest_before - dist[i]) / (stamp - t0) <= self.p.give_way_speed:
-            return None
         closing = (nearest_before - dist[i]) / (stamp - t0)
+        if closing <= self.p.give_way_speed:
+            return None
         return self._away(pts[i], closing, float(vel[0]), scan, pose, bounds), 0.0
 
     def _away(self, point, closing: float, v0: float, scan: Scan, pose, bounds) -> float:

@@ -149,15 +149,13 @@ def plan_on_costmap(costmap: Costmap, start, goals, bounds=None, static: StaticL
         si, sj = np.rint((static.origin - lo) / res).astype(int)
         n, m = static.occ.shape
         grid.occ[si:si + n, sj:sj + m] |= static.occ
+    x = lo[0] + (np.arange(grid.nx) + 0.5) * res       # the cells' centres
+    y = lo[1] + (np.arange(grid.ny) + 0.5) * res
     if bounds is not None:
         (bx0, by0), (bx1, by1) = bounds
-        x = lo[0] + (np.arange(grid.nx) + 0.5) * res
-        y = lo[1] + (np.arange(grid.ny) + 0.5) * res
         grid.occ[(x < bx0) | (x > bx1), :] = True
         grid.occ[:, (y < by0) | (y > by1)] = True
     if len(keepouts):
-        x = lo[0] + (np.arange(grid.nx) + 0.5) * res
-        y = lo[1] + (np.arange(grid.ny) + 0.5) * res
         for kx, ky in keepouts:
             grid.occ |= (x[:, None] - kx) ** 2 + (y[None, :] - ky) ** 2 <= KEEPOUT_RADIUS_M ** 2
     # The robot stands in the inflation of what it passes: it must be able to leave it.

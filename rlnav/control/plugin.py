@@ -130,8 +130,12 @@ def scan_points_robot(scan: Scan, max_range: float | None = None) -> np.ndarray:
 
 
 def scan_points_world(scan: Scan, pose, max_range: float | None = None) -> np.ndarray:
+    return robot_to_world(scan_points_robot(scan, max_range), pose)
+
+
+def robot_to_world(p: np.ndarray, pose) -> np.ndarray:
+    """(P, 2) points in the frame of a robot at ``pose`` (x, y, yaw), in the world's."""
     x, y, yaw = pose
-    p = scan_points_robot(scan, max_range)
     c, s = math.cos(yaw), math.sin(yaw)
     return np.column_stack([x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]])
 

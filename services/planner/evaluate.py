@@ -151,8 +151,9 @@ def evaluate_worlds(scenarios: list[str], planner: str, model: str | None = None
             pargs.append("--replan" if replan else "--no-replan")
             kids.start("planner", rlnav_argv(*pargs), restart=False)
             sim = kids.start("sim", rlnav_argv("sim", "--scenario", scen_arg, "--lockstep", "--runs", str(n * len(scs)),
-                                         "--seed", str(seed), "--profile", profile, "--lidar-model", lidar_model, *common),
-                       restart=False)
+                                               "--seed", str(seed), "--profile", profile, "--lidar-model", lidar_model,
+                                               *common),
+                             restart=False)
             steps = max(sc.time_limit for sc in scs) / 0.1
             budget = 30.0 + steps * 0.3          # wall seconds per run at worst (TEB on a busy machine)
             records: dict[str, list[dict]] = {name: [] for name in names}
